@@ -150,8 +150,9 @@ def test_the_plan_reuses_the_work_prepared_from_the_same_inputs_and_redoes_it_wh
     node.step(250 * MS, [])
     node.step(260 * MS, inputs(robot, 255 * MS))  # this cycle's telemetry and GNC: FK and factorisation made now
     assert node._prepared is not None and node._prepared[0] == 250 * MS
+    assert set(node._estimates) == {"a", "b"}  # both cameras' measurements paired and filtered ahead too
     node.step(290 * MS, [])
-    assert node.stats.planned == 2 and node.stats.prepared_used == 1
+    assert node.stats.planned == 2 and node.stats.prepared_used == 1 and node.stats.estimates_prepared_used == 2
     node.step(500 * MS, [])
     node.step(510 * MS, inputs(robot, 505 * MS))
     late = [f for f in inputs(robot, 520 * MS, theta=robot.theta0 + 1e-3) if f.arbitration_id ==
@@ -159,6 +160,20 @@ def test_the_plan_reuses_the_work_prepared_from_the_same_inputs_and_redoes_it_wh
     node.step(520 * MS, late)  # a newer A1 sample after the preparation: the plan must not use stale work
     node.step(540 * MS, [])
     assert node.stats.planned == 3 and node.stats.prepared_used == 1
+    assert node.stats.estimates_prepared_used == 2  # paired with the FK the plan made afresh: filtered afresh
+
+
+def test_an_estimate_prepared_from_an_estimator_that_changed_since_is_not_adopted(robot):
+    node = PlannerNode(robot, PlannerConfig(compute_ns=40 * MS))
+    node.step(0, [])
+    node.step(10 * MS, inputs(robot, 5 * MS))
+    node.step(40 * MS, [])
+    node.step(250 * MS, [])
+    node.step(260 * MS, inputs(robot, 255 * MS))
+    est = node.estimators["a"]
+    est.update(est.t + 0.1, est.x[:3], est.A)  # what the prepared copy started from is gone
+    node.step(290 * MS, [])
+    assert node.stats.prepared_used == 1 and node.stats.estimates_prepared_used == 1  # arm b's only
 
 
 def test_preparing_before_the_release_changes_no_frame_of_a_lockstep_run(monkeypatch, tmp_path):
@@ -170,6 +185,7 @@ def test_preparing_before_the_release_changes_no_frame_of_a_lockstep_run(monkeyp
     def run(out, prepare):
         if not prepare:
             monkeypatch.setattr(PlannerNode, "_prepare", lambda self, t_ns: None)
+            monkeypatch.setattr(PlannerNode, "_prepare_estimates", lambda self: None)
         result = run_capture(RunConfig(case="dual", t_max_s=3.0), out_dir=out, plots=False)
         monkeypatch.undo()
         return result.system.planner.stats, hashlib.sha256((out / "bus.log").read_bytes()).hexdigest()
@@ -177,4 +193,5 @@ def test_preparing_before_the_release_changes_no_frame_of_a_lockstep_run(monkeyp
     with_prep, log_with = run(tmp_path / "prepared", True)
     without, log_without = run(tmp_path / "not-prepared", False)
     assert with_prep.prepared_used == with_prep.planned - 1 > 0 and without.prepared_used == 0
+    assert with_prep.estimates_prepared_used > 0 and without.estimates_prepared_used == 0
     assert log_with == log_without

@@ -124,6 +124,12 @@ class RealtimeExecutor:
         """Per component: cycles, lateness p50/p99/max [µs], overruns (see `dualarm_hil.realtime.timing`)."""
         return {s.name: s.timing.summary() for s in self._slots}
 
+    def traces(self) -> dict[str, dict[str, Any]]:
+        """Per component, every cycle's lateness (wall ns, in release order) with the grid it was released on:
+        cycle k was released at bus time ``first_release_ns + k·period_ns`` (every release is run)."""
+        return {s.name: {"lateness_ns": s.timing.lateness, "first_release_ns": s.first_ns,
+                         "period_ns": s.period_ns} for s in self._slots}
+
     def _deliver(self, arrivals: Sequence[can.Message], sender: _Slot | None = None) -> None:
         for slot in self._slots:
             if slot.can_node and slot is not sender:

@@ -113,6 +113,8 @@ class PlannerStats:
     planned: int = 0
     #: plans that used the FK and factorisation `_prepare` made before the release (same inputs)
     prepared_used: int = 0
+    #: handle-estimator updates the plan adopted from `_prepare_estimates` (made when the camera frames came in)
+    estimates_prepared_used: int = 0
     stale: Counter = field(default_factory=Counter)
     missing: Counter = field(default_factory=Counter)
     max_age_ms: dict[str, float] = field(default_factory=dict)
@@ -151,6 +153,8 @@ class PlannerNode(NodeBase):
         self.r_g: Array | None = None
         #: (cycle start, inputs key, FK, solver factorisation) prepared before the planning release (`_prepare`)
         self._prepared: tuple[int, tuple, RobotFK, Factor] | None = None
+        #: per arm: (inputs key, the FK the measurement was paired with, p_h, A_h, the updated estimator copy)
+        self._estimates: dict[str, tuple[tuple, RobotFK, Array, Array, HandleEstimator]] = {}
         self.captured: dict[str, int] = {}
         self.close_sent: set[str] = set()
         self.stats = PlannerStats()
@@ -208,6 +212,7 @@ class PlannerNode(NodeBase):
             self._absorb(rx, t_ns)
             if phase < self.config.compute_ns:
                 self._prepare(t_ns)
+                self._prepare_estimates()
         out: list[can.Message] = []
         ts = t_ns / 1e9
         if phase == 0:
@@ -276,10 +281,53 @@ class PlannerNode(NodeBase):
         fk = self._fk(theta, A0)
         self._prepared = (start, self._inputs_key(), fk, self._factor(fk, w0))
 
-    def _fk_at(self, t_ns: int, default: RobotFK) -> RobotFK:
-        """The robot's FK at the telemetry sample nearest ``t_ns`` (a camera's sampling time), from the history."""
-        best = min(self._fk_history, key=lambda item: abs(item[0] - t_ns), default=None)
+    def _history_with(self, t_tel: int, fk: RobotFK) -> list[tuple[int, RobotFK]]:
+        """The FK history as it is once the plan has added ``fk`` of the telemetry at ``t_tel`` (as `_plan` does)."""
+        history = list(self._fk_history)
+        if not history or history[-1][0] != t_tel:
+            history.append((t_tel, fk))
+            if len(history) > (self._fk_history.maxlen or len(history)):
+                del history[0]
+        return history
+
+    @staticmethod
+    def _fk_at(history: Sequence[tuple[int, RobotFK]], t_ns: int, default: RobotFK) -> RobotFK:
+        """The robot's FK at the telemetry sample nearest ``t_ns`` (a camera's sampling time), from ``history``."""
+        best = min(history, key=lambda item: abs(item[0] - t_ns), default=None)
         return default if best is None else best[1]
+
+    def _handle_pose(self, afk_m, cam: CameraSample) -> tuple[Array, Array]:
+        """The handle's pose in Σ_I from the EE pose (at the camera's sampling time) and the camera's r_eh, A_eh."""
+        return afk_m.p_e + afk_m.A_e @ cam.r_eh, afk_m.A_e @ cam.A_eh
+
+    def _estimate_key(self, k: str, cam: CameraSample) -> tuple:
+        est = self.estimators[k]
+        return cam.seq, cam.taken_ns, est.t, est.updates
+
+    def _prepare_estimates(self) -> None:
+        """Once an arm's camera measurement is in and this cycle's FK is prepared (both before the release), pair
+        the measurement with its FK and update a copy of that arm's handle estimator (Step 4). The plan adopts the
+        copy when the measurement, the pairing and the estimator are still those, so the results do not change."""
+        prepared = self._prepared
+        if prepared is None or prepared[1] != self._inputs_key():
+            return
+        fk = prepared[2]
+        t_tel = min(s.t_ns for s in self.telemetry.values())
+        history: list[tuple[int, RobotFK]] | None = None
+        for k in self.mission_arms:
+            cam = self.camera.get(k)
+            if cam is None or k in self.captured:
+                continue
+            key = self._estimate_key(k, cam)
+            if k in self._estimates and self._estimates[k][0] == key:
+                continue
+            if history is None:
+                history = self._history_with(t_tel, fk)
+            paired = self._fk_at(history, cam.taken_ns, fk)
+            p_h, A_h = self._handle_pose(paired.arms[k], cam)
+            est = self.estimators[k].copy()
+            est.update(cam.taken_ns / 1e9, p_h, A_h)
+            self._estimates[k] = (key, paired, p_h, A_h, est)
 
     def _plan(self, t_ns: int) -> list[can.Message]:
         cfg = self.config
@@ -312,11 +360,17 @@ class PlannerNode(NodeBase):
             afk = fk.arms[k]
             # the handle in Σ_I from the EE pose at the camera's own sampling time (it can be cycles older than
             # the newest telemetry when the camera's latency exceeds the planner's compute time)
-            afk_m = self._fk_at(cam.taken_ns, fk).arms[k]
-            p_h = afk_m.p_e + afk_m.A_e @ cam.r_eh
-            A_h = afk_m.A_e @ cam.A_eh
-            est = self.estimators[k]
-            est.update(cam.taken_ns / 1e9, p_h, A_h)
+            paired = self._fk_at(self._fk_history, cam.taken_ns, fk)
+            afk_m = paired.arms[k]
+            ready = self._estimates.pop(k, None)
+            if ready is not None and ready[0] == self._estimate_key(k, cam) and ready[1] is paired:
+                _, _, p_h, A_h, est = ready  # `_prepare_estimates` made this very update from these inputs
+                self.estimators[k] = est
+                self.stats.estimates_prepared_used += 1
+            else:
+                p_h, A_h = self._handle_pose(afk_m, cam)
+                est = self.estimators[k]
+                est.update(cam.taken_ns / 1e9, p_h, A_h)
             dO_meas = orientation_error(afk_m.A_e, A_h)
             e_p, e_o = float(np.linalg.norm(cam.r_eh)), float(np.linalg.norm(dO_meas))
             self.stats.last_errors[k] = (e_p, e_o)

@@ -39,6 +39,13 @@ class HandleEstimator:
         self.w = np.zeros(3)
         self.updates = 0
 
+    def copy(self) -> HandleEstimator:
+        """An independent copy (the planner updates one ahead of its release and adopts it at the release)."""
+        other = HandleEstimator(self.params)
+        other.t, other.updates = self.t, self.updates
+        other.x, other.P, other.A, other.w = self.x.copy(), self.P.copy(), self.A.copy(), self.w.copy()
+        return other
+
     @property
     def initialised(self) -> bool:
         """True once one measurement has been absorbed."""

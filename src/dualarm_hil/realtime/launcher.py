@@ -255,7 +255,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     out.mkdir(parents=True, exist_ok=True)
     (out / "nodes").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
-    for stale in (out / "nodes").glob("*.json"):
+    for stale in [*(out / "nodes").glob("*.json"), *(out / "nodes").glob("*.lateness.npz")]:
         stale.unlink()
     run = _Launch(cfg, spec, out, time_scale, say)
     main_thread = threading.current_thread() is threading.main_thread()

@@ -114,6 +114,25 @@ def write_report(path: str | Path, report: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def trace_path(results: str | Path) -> Path:
+    """Where a process with report ``results`` (``nodes/<name>.json``) writes its loops' lateness traces."""
+    path = Path(results)
+    return path.with_name(path.stem + ".lateness.npz")
+
+
+def write_traces(path: Path, traces: dict[str, dict[str, Any]]) -> None:
+    """Every loop's lateness trace as one ``.npz`` (``<component>.lateness_ns``, ``.first_release_ns``,
+    ``.period_ns``), written atomically; `dualarm_hil.realtime.traces.load_traces` reads it back."""
+    import numpy as np
+
+    arrays = {f"{name}.{key}": np.asarray(value, dtype=np.int64) for name, t in traces.items()
+              for key, value in t.items()}
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as f:
+        np.savez(f, **arrays)
+    tmp.replace(path)
+
+
 class NodeProcess:
     """Runs a `Hosted` set of components in this process; see the module docstring for the protocol."""
 
@@ -242,6 +261,11 @@ class NodeProcess:
                 rep["report_error"] = f"{type(exc).__name__}: {exc}"
                 traceback.print_exc()
         if self.args.results:
+            if executor is not None:
+                try:
+                    write_traces(trace_path(self.args.results), executor.traces())
+                except Exception:  # the report must still be written
+                    traceback.print_exc()
             write_report(self.args.results, rep)
 
 

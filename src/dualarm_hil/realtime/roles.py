@@ -141,7 +141,8 @@ def planner_report(planner: Any) -> dict[str, Any]:
     """What the summary keeps of the planner."""
     ps = planner.stats
     return {"captured_ns": dict(planner.captured), "done": bool(planner.done), "cycles": ps.cycles,
-            "planned": ps.planned, "prepared_used": ps.prepared_used, "stale_inputs": dict(ps.stale),
+            "planned": ps.planned, "prepared_used": ps.prepared_used,
+            "estimates_prepared_used": ps.estimates_prepared_used, "stale_inputs": dict(ps.stale),
             "missing_inputs": dict(ps.missing),
             "max_input_age_ms": {k: float(v) for k, v in ps.max_age_ms.items()},
             "min_singular_value": {k: float(v) for k, v in ps.sigma_min.items()},

@@ -154,6 +154,7 @@ def summarise(cfg: RunConfig, system: System, table: Array, t_ns: int, wall_s: f
                    "rejected_by_reason": system.rejected_frames()},
         "final_errors": {k: {"position_m": e[0], "orientation": e[1]} for k, e in ps.last_errors.items()},
         "planner": {"cycles": ps.cycles, "planned": ps.planned, "prepared_used": ps.prepared_used,
+                    "estimates_prepared_used": ps.estimates_prepared_used,
                     "stale_inputs": dict(ps.stale),
                     "missing_inputs": dict(ps.missing), "max_input_age_ms": ps.max_age_ms,
                     "min_singular_value": ps.sigma_min, "jc_resets": dict(getattr(ps, "resets", {}))},
