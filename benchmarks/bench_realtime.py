@@ -1,6 +1,6 @@
 """Real-time loop timing of the whole HIL on this machine: every JC's lateness and overruns, the planner's deadlines.
 
-    python benchmarks/bench_realtime.py [--layout per-node|grouped|compact] [--rt-priority P] [--repeat N]
+    python benchmarks/bench_realtime.py [--layout per-node|grouped|compact] [--rt-priority auto|off|P] [--repeat N]
                                         [--t-max S] [--time-scale F] [--interface I --channel C]
 
 Runs the case-dual capture in real time (default udp_multicast on a port of its own) and prints, per run, the
@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from dualarm_hil.realtime.command import rt_priority_choice
 from dualarm_hil.realtime.launcher import LAYOUTS, run_realtime
 from dualarm_hil.system.config import RunConfig
 
@@ -55,6 +56,7 @@ def report(s: dict) -> bool:
     targets = timing["targets"]
     cmd = planner["commands_sent_after_release_us"]
     step = planner.get("planning_step_us", {"p50": float("nan"), "max": float("nan")})
+    print(f"  {timing['scheduling']['reason']}")
     print(f"  status {s['status']}, captured {s['captured']} at {s['capture_time_s']} s, {s['sim_time_s']:.1f} s "
           f"bus time in {s['wall_time_s']:.1f} s wall; load {s['_load'][0]:.2f} -> {s['_load'][1]:.2f}, "
           f"steal {s['_steal_s']:.2f} s")
@@ -76,14 +78,15 @@ def report(s: dict) -> bool:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--layout", choices=LAYOUTS, default="per-node")
-    p.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO base priority (default: none)")
+    p.add_argument("--rt-priority", type=rt_priority_choice, default="auto",
+                   help="auto (the run's default: SCHED_FIFO 10 where permitted), off, or a base priority [auto]")
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--t-max", type=float, default=60.0, help="bus seconds at most (the run stops at capture)")
     p.add_argument("--time-scale", type=float, default=1.0)
     p.add_argument("--interface", default="udp_multicast")
     p.add_argument("--channel", default=None)
     args = p.parse_args()
-    print(f"bench_realtime: layout {args.layout}, rt priority {args.rt_priority}, {os.cpu_count()} CPUs, "
+    print(f"bench_realtime: layout {args.layout}, rt priority {args.rt_priority or 'off'}, {os.cpu_count()} CPUs, "
           f"interface {args.interface}, time scale {args.time_scale:g}, {time.strftime('%Y-%m-%d %H:%M')}")
     held = 0
     for k in range(args.repeat):

@@ -16,7 +16,7 @@ import can
 import pytest
 
 from dualarm_hil.realtime.launcher import run_realtime
-from dualarm_hil.realtime.process import ENV_RUN_ID
+from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
@@ -58,6 +58,10 @@ def test_realtime_dual_capture_on_udp_multicast_is_within_15_percent_of_lockstep
     assert rt["status"] == "completed", rt["error"]
     assert rt["captured"] and lockstep["captured"]
     assert rt["capture_time_s"] == pytest.approx(lockstep["capture_time_s"], rel=0.15)
+    # the default scheduling: SCHED_FIFO where this user may, else normal; the summary says which and why
+    sched = rt["timing"]["scheduling"]
+    assert sched["policy"] == ("SCHED_FIFO" if fifo_refusal(13) is None else "SCHED_OTHER")
+    assert sched["reason"].startswith("scheduling: ") and "(default" in sched["reason"]
     assert rt["momentum_drift"]["linear"] <= 1e-6
     assert rt["jc_safe_hold"] == 0 and rt["frames"]["rejected"] == 0
 
@@ -78,6 +82,11 @@ def test_realtime_summary_has_the_lockstep_schema_plus_timing(dual):
     assert timing["planner_deadlines"]["cycles"] >= rt["planner"]["cycles"] - 1
     assert set(timing["targets"]) == {"jc_p99", "jc_overruns", "planner_deadlines"}
     assert all(isinstance(v, bool) for v in timing["targets"].values())
+    # every process left its loops' lateness traces, which the stall search read
+    assert {p.name[: -len(".lateness.npz")] for p in (out / "nodes").glob("*.lateness.npz")} == set(timing["processes"])
+    stalls = timing["stalls"]
+    assert isinstance(stalls["count"], int) and stalls["processes"] == len(timing["processes"])
+    assert set(stalls["targets_outside_stalls"]) == set(timing["targets"])
     assert json.loads((out / "summary.json").read_text())["capture_time_s"] == rt["capture_time_s"]
 
 

@@ -125,10 +125,10 @@ class RealtimeExecutor:
         return {s.name: s.timing.summary() for s in self._slots}
 
     def traces(self) -> dict[str, dict[str, Any]]:
-        """Per component, every cycle's lateness (wall ns, in release order) with the grid it was released on:
-        cycle k was released at bus time ``first_release_ns + k·period_ns`` (every release is run)."""
-        return {s.name: {"lateness_ns": s.timing.lateness, "first_release_ns": s.first_ns,
-                         "period_ns": s.period_ns} for s in self._slots}
+        """Per component, every cycle's lateness and step duration (wall ns, in release order) with the grid it was
+        released on: cycle k was released at bus time ``first_release_ns + k·period_ns`` (every release is run)."""
+        return {s.name: {"lateness_ns": s.timing.lateness, "duration_ns": s.timing.durations,
+                         "first_release_ns": s.first_ns, "period_ns": s.period_ns} for s in self._slots}
 
     def _deliver(self, arrivals: Sequence[can.Message], sender: _Slot | None = None) -> None:
         for slot in self._slots:

@@ -32,6 +32,19 @@ def _bus_kwarg(text: str) -> tuple[str, Any]:
     return name, cast_from_string(value)
 
 
+def rt_priority_choice(text: str) -> int | str | None:
+    """``--rt-priority``: ``auto``, ``off`` (or ``none``) or a SCHED_FIFO priority."""
+    low = text.strip().lower()
+    if low == "auto":
+        return "auto"
+    if low in ("off", "none"):
+        return None
+    try:
+        return int(low)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, off or a priority 1..96, got {text!r}") from None
+
+
 def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
     """The --realtime group of `run`."""
     g = p.add_argument_group("real time (docs/realtime.md): the nodes as OS processes on a python-can bus")
@@ -49,8 +62,9 @@ def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--layout", choices=("per-node", "grouped", "compact"), default="per-node",
                    help="per-node: 15 node processes; grouped: the 12 JCs in one firmware process; compact: also "
                         "planner and sensors in one process (the plant stays alone) [%(default)s]")
-    g.add_argument("--rt-priority", type=int, default=None, metavar="P",
-                   help="SCHED_FIFO from priority P up (needs CAP_SYS_NICE; default: normal scheduling)")
+    g.add_argument("--rt-priority", type=rt_priority_choice, default="auto", metavar="auto|off|P",
+                   help="run the loops SCHED_FIFO from priority P up (needs root or CAP_SYS_NICE); auto: from "
+                        "10 where permitted, else normal scheduling; off: normal scheduling [%(default)s]")
     g.add_argument("--blf", action="store_true", help="also log the bus as bus.blf")
     g.add_argument("--external", default=None, metavar="NODE,...",
                    help="nodes real hardware provides on the bus (planner, sensors, joints such as A1): not "
@@ -94,10 +108,27 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
     targets = timing.get("targets") or {}
     labels = (("jc_p99", "JC lateness p99 ≤ 1 ms"), ("jc_overruns", "JC overruns ≤ 0.1 %"),
               ("planner_deadlines", "no missed planner deadline"))
+    stalls = timing.get("stalls") or {}
+    if stalls.get("count"):
+        first = stalls["windows"][0][0]
+        outside = stalls["outside"]
+        console.print(f"machine stalls: {stalls['count']} windows ({stalls['total_ms']:.0f} ms in all, the longest "
+                      f"{stalls['longest_ms']:.0f} ms, the first at {first:.2f} s bus time) in which every process "
+                      f"waited over {stalls['lateness_threshold_us'] / 1e3:g} ms at once; outside them: JC p99 "
+                      f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "
+                      f"deadlines missed {outside['planner_missed']}", markup=False)
     missed = [label for key, label in labels if targets.get(key) is False]
     if missed:
-        console.print(f"loop targets not held: {', '.join(missed)}. On a 2-core machine `--layout grouped "
-                      f"--rt-priority 10` comes closest (docs/realtime.md, Measured).", markup=False)
+        sched = timing.get("scheduling") or {}
+        outside_ok = stalls.get("count") and all(v is not False for v in stalls["targets_outside_stalls"].values())
+        if sched.get("policy") == "SCHED_OTHER":
+            hint = ("the loops ran under normal scheduling; the targets need SCHED_FIFO (the default where "
+                    "permitted: root or CAP_SYS_NICE)")
+        elif outside_ok:
+            hint = "they hold outside the machine's stalls: the misses are the host's, not the schedule's"
+        else:
+            hint = "on a 2-core machine `--layout grouped` leaves the most margin"
+        console.print(f"loop targets not held: {', '.join(missed)}; {hint} (docs/realtime.md).", markup=False)
     elif targets and all(v is not None for v in targets.values()):
         console.print("loop targets held: JC lateness p99 ≤ 1 ms, JC overruns ≤ 0.1 %, no missed planner deadline")
 

@@ -35,9 +35,10 @@ from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_json
 from dualarm_hil.realtime.node_main import write_report
-from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag
+from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag, resolve_rt_priority
 from dualarm_hil.realtime.roles import JC_OFFSET_NS, jc_configs_of
 from dualarm_hil.realtime.shm_wires import JOINTS
+from dualarm_hil.realtime.stalls import stall_report
 from dualarm_hil.realtime.summary import (
     loop_targets,
     nodes_of,
@@ -64,6 +65,17 @@ SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 #: the JCs (5 ms ticks), the planner (commands due within COMMAND_DEADLINE_NS), then the sensor process, whose
 #: SYNC job (about 2 ms of camera and GNC work) has the loosest deadline: its 20 ms processing latency.
 RT_PRIORITY_OFFSETS = {"plant": 3, "planner": 2, "jcs": 1, "sensors": 0}
+
+
+def _stalls(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
+    """``timing.stalls`` from the processes' lateness traces (an error there must not lose the summary)."""
+    if system is None:
+        return {"count": None, "error": "the run did not start"}
+    cfg = system.planner.config
+    try:
+        return stall_report(nodes_dir, time_scale, planner, cfg.cycle_ns, cfg.compute_ns)
+    except Exception as exc:  # a trace missing or unreadable
+        return {"count": None, "error": f"{type(exc).__name__}: {exc}"}
 
 
 @dataclass
@@ -226,7 +238,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
                  channel: str | int | None = None, bitrate: int | None = None,
                  bus_kwargs: dict[str, Any] | None = None, can_config: str | Path | None = None,
                  time_scale: float = 1.0, out_dir: Path | None = None, layout: str = "per-node",
-                 blf: bool = False, rt_priority: int | None = None, plots: bool = True,
+                 blf: bool = False, rt_priority: int | str | None = "auto", plots: bool = True,
                  exclude: Sequence[str] = (), jc_offset_us: float = JC_OFFSET_NS / 1e3,
                  startup_timeout_s: float = 300.0, progress: ProgressFn | None = None,
                  say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = ()) -> RealtimeResult:
@@ -234,8 +246,10 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
 
     ``bus`` (or ``interface``/``channel``/``bitrate``/``bus_kwargs``/``can_config``, resolved by python-can's
     rules) picks the bus; ``exclude`` names nodes real hardware provides (``planner``, ``sensors``, joints such as
-    ``A1``, whose plant joint then follows that board's telemetry). The summary has the lockstep schema plus
-    ``timing``; ``status`` is ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
+    ``A1``, whose plant joint then follows that board's telemetry). ``rt_priority``: ``"auto"`` runs the loops
+    SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
+    scheduling, an int that base priority (refused with the reason if not permitted). The summary has the
+    lockstep schema plus ``timing``; ``status`` is ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
     """
     from dualarm_hil.system.assembly import build_system
 
@@ -250,7 +264,9 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     if spec.interface in IN_PROCESS_INTERFACES:
         raise BusError(f"the python-can '{spec.interface}' bus does not leave its process: a real-time run needs "
                        "socketcan, udp_multicast or a real adapter")
+    base_priority, scheduling = resolve_rt_priority(rt_priority, max(RT_PRIORITY_OFFSETS.values()))
     say(spec.describe())
+    say(scheduling)
     out = out_dir or default_out_dir(cfg.case)
     out.mkdir(parents=True, exist_ok=True)
     (out / "nodes").mkdir(exist_ok=True)
@@ -277,7 +293,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
         logs = [out / "bus.log"] + ([out / "bus.blf"] if blf else [])
         logger = BusLogger(spec, logs, listeners).start()
         procs = process_plan(layout, run_dir=out, shm=block.name, spec=spec, time_scale=time_scale,
-                             t_max_s=cfg.t_max_s, rt_priority=rt_priority, jc_offset_us=jc_offset_us,
+                             t_max_s=cfg.t_max_s, rt_priority=base_priority, jc_offset_us=jc_offset_us,
                              exclude=exclude)
         ready_r, ready_w = os.pipe()
         try:
@@ -308,10 +324,13 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     loops = timing_of(reports)
     jcs, deadlines = worst(loops, "JC_"), planner_deadlines(nodes_of(reports).get("PLANNER"), time_scale)
     timing = {"executor": "realtime", "time_scale": time_scale, "layout": layout, "run_id": run.run_id,
+              "scheduling": {"policy": "SCHED_OTHER" if base_priority is None else "SCHED_FIFO",
+                             "rt_priority": base_priority, "reason": scheduling},
               "shm": None if block is None else block.name,
               "epoch_wall_ns": epoch, "startup_s": None if started_at is None else started_at - wall0,
               "nodes": loops, "joint_controllers": jcs, "planner_deadlines": deadlines,
               "targets": loop_targets(jcs, deadlines),
+              "stalls": _stalls(out / "nodes", time_scale, nodes_of(reports).get("PLANNER"), system),
               "processes": {p.name: {"pid": p.popen.pid if p.popen else None,
                                      "exit_code": p.popen.returncode if p.popen else None, "killed": p.killed,
                                      "status": reports.get(p.name, {}).get("status", "no report"),

@@ -68,6 +68,55 @@ class StopFlag:
         return restore
 
 
+#: The SCHED_FIFO base priority a real-time run uses by default where the system permits it: above the kernel's
+#: default threaded IRQ handlers (50) would be wrong for a simulator; 10 leaves the machine's own RT work first.
+DEFAULT_RT_PRIORITY = 10
+#: The range POSIX guarantees SCHED_FIFO on Linux.
+RT_PRIORITY_MIN, RT_PRIORITY_MAX = 1, 99
+
+
+def fifo_refusal(priority: int) -> str | None:
+    """None when this process may switch to SCHED_FIFO at ``priority`` (tried, then undone); else why not."""
+    if not hasattr(os, "sched_setscheduler"):
+        return f"SCHED_FIFO is not available on {sys.platform}"
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"SCHED_FIFO {priority} refused: {exc.strerror or exc} (needs root or CAP_SYS_NICE, or an " \
+               f"RLIMIT_RTPRIO of at least {priority})"
+    os.sched_setscheduler(0, policy, param)
+    return None
+
+
+def resolve_rt_priority(choice: int | str | None, top_offset: int) -> tuple[int | None, str]:
+    """The SCHED_FIFO base priority a run uses for ``choice`` (``"auto"``, ``None``/``"off"``, or a priority whose
+    processes run up to ``top_offset`` above it), and a line saying which scheduling and why.
+
+    ``"auto"`` takes `DEFAULT_RT_PRIORITY` when the system permits it and normal scheduling otherwise; an explicit
+    priority is checked the same way, so a run never starts with loops silently on the wrong policy.
+    """
+    if choice is None or choice == "off":
+        return None, "scheduling: normal (SCHED_OTHER), as asked; the loop targets need SCHED_FIFO (docs/realtime.md)"
+    if choice == "auto":
+        base = DEFAULT_RT_PRIORITY
+        refused = fifo_refusal(base + top_offset)
+        if refused is not None:
+            return None, (f"scheduling: normal (SCHED_OTHER) (default: {refused}); the loop targets need "
+                          "SCHED_FIFO (docs/realtime.md)")
+        return base, (f"scheduling: SCHED_FIFO {base}-{base + top_offset} (default: permitted here; "
+                      "--rt-priority off for normal scheduling)")
+    if isinstance(choice, bool) or not isinstance(choice, int):
+        raise ValueError(f"rt priority must be 'auto', 'off' or an int, got {choice!r}")
+    if not RT_PRIORITY_MIN <= choice <= RT_PRIORITY_MAX - top_offset:
+        raise ValueError(f"rt priority must be {RT_PRIORITY_MIN}..{RT_PRIORITY_MAX - top_offset} (its processes "
+                         f"run up to {top_offset} above it, SCHED_FIFO ends at {RT_PRIORITY_MAX}), got {choice}")
+    refused = fifo_refusal(choice + top_offset)
+    if refused is not None:
+        raise ValueError(f"--rt-priority {choice}: {refused}")
+    return choice, f"scheduling: SCHED_FIFO {choice}-{choice + top_offset} (--rt-priority {choice})"
+
+
 def tune_for_real_time(rt_priority: int | None = None) -> list[str]:
     """Timer slack 1 µs, optional SCHED_FIFO at ``rt_priority``, and a frozen GC heap; returns notes on what failed."""
     notes = []

@@ -176,7 +176,8 @@ def host_planner(system: Any) -> Hosted:
     jobs = PlannerJobs(planner.config.cycle_ns, planner.config.compute_ns)
 
     def report(_out: Path | None) -> dict[str, Any]:
-        return {"PLANNER": {**planner_report(planner), "jobs": [jobs.jobs[k] for k in sorted(jobs.jobs)]}}
+        cycles = sorted(jobs.jobs)
+        return {"PLANNER": {**planner_report(planner), "jobs": [jobs.jobs[k] for k in cycles], "job_cycles": cycles}}
 
     return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report])
 

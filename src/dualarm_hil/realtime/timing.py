@@ -24,11 +24,13 @@ def percentile(sorted_values: list[int] | array, q: float) -> int:
 class LoopTiming:
     """Lateness samples (ns) and overrun count of one component's loop."""
 
-    __slots__ = ("period_wall_ns", "lateness", "overruns", "max_duration_ns", "per_second_max", "_t0")
+    __slots__ = ("period_wall_ns", "lateness", "durations", "overruns", "max_duration_ns", "per_second_max", "_t0")
 
     def __init__(self, period_wall_ns: int) -> None:
         self.period_wall_ns = int(period_wall_ns)
         self.lateness = array("q")
+        #: each cycle's step duration (ns): with the lateness, whether it overran (the traces keep both)
+        self.durations = array("q")
         self.overruns = 0
         self.max_duration_ns = 0
         #: The largest lateness in each wall-clock second of the loop (to tell a start-up transient from noise).
@@ -50,6 +52,7 @@ class LoopTiming:
         if end_ns - release_mono_ns > self.period_wall_ns:
             self.overruns += 1
         d = end_ns - start_ns
+        self.durations.append(d)
         if d > self.max_duration_ns:
             self.max_duration_ns = d
 

@@ -1,0 +1,143 @@
+"""Machine stalls of a real-time run: windows in which every process was held past its releases at once.
+
+From the lateness traces each process writes (``nodes/<process>.lateness.npz``): a process is *held* from a
+release until the step starts, when that lateness exceeds ``threshold_ns``. A window in which every process of
+the run, the plant included, was held at once is a *stall*: none of the loops could run. Under SCHED_FIFO the
+plant outranks every other loop and its step is ~0.2 ms, so a stall there means the CPUs were taken from the run
+(the hypervisor, or kernel work above the loops); under normal scheduling the run's own long steps can cause one.
+
+The loop targets are then also judged on the cycles outside the stalls (each window widened by the longest
+period, for the releases it hit and the catch-up behind it), next to the strict verdict, which stays the one in
+``timing.targets``: this tells a miss of the schedule from a stop of the machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dualarm_hil.realtime.summary import (
+    COMMAND_DEADLINE_NS,
+    JC_OVERRUN_TARGET_PCT,
+    JC_P99_TARGET_US,
+    SYNC_DEADLINE_NS,
+)
+from dualarm_hil.realtime.timing import percentile
+
+Ints = NDArray[np.int64]
+#: A process counts as held when a release waited longer than this (wall ns) for its step.
+STALL_LATENESS_NS = 2_000_000
+#: Resolution of the window search (wall ns).
+BIN_NS = 100_000
+#: Windows listed in the summary (the count and totals cover all).
+LISTED = 20
+#: A stall window is widened by this (or a loop's own period, if longer) on both sides when cycles are judged
+#: outside it: the window search finds its start up to one JC period late, and the catch-up follows its end.
+MARGIN_NS = 5_000_000
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One loop's cycles: release (wall ns since the epoch), lateness and step duration (wall ns)."""
+
+    process: str
+    name: str
+    release_ns: Ints
+    lateness_ns: Ints
+    duration_ns: Ints
+    period_wall_ns: int
+
+
+def load_traces(nodes_dir: Path, time_scale: float = 1.0) -> list[Trace]:
+    """Every loop trace under ``nodes_dir`` (``<process>.lateness.npz``, `node_main.write_traces`)."""
+    traces = []
+    for path in sorted(Path(nodes_dir).glob("*.lateness.npz")):
+        process = path.name[: -len(".lateness.npz")]
+        with np.load(path) as z:
+            names = sorted({key.rsplit(".", 1)[0] for key in z.files})
+            for name in names:
+                lat = z[f"{name}.lateness_ns"].astype(np.int64)
+                dur = z[f"{name}.duration_ns"].astype(np.int64) if f"{name}.duration_ns" in z.files \
+                    else np.zeros_like(lat)
+                first, period = int(z[f"{name}.first_release_ns"]), int(z[f"{name}.period_ns"])
+                release = np.round((first + period * np.arange(len(lat), dtype=np.int64)) * time_scale)
+                traces.append(Trace(process, name, release.astype(np.int64), lat, dur,
+                                    int(round(period * time_scale))))
+    return traces
+
+
+def find_stalls(traces: list[Trace], threshold_ns: int = STALL_LATENESS_NS) -> list[tuple[int, int]]:
+    """The windows ``(start, end)`` (wall ns since the epoch) in which every process was held at once."""
+    processes = sorted({t.process for t in traces})
+    if len(processes) < 2 or not any(len(t.release_ns) for t in traces):
+        return []
+    end = max(int((t.release_ns + t.lateness_ns).max()) for t in traces if len(t.release_ns)) + BIN_NS
+    bins = end // BIN_NS + 1
+    held_by_all = np.ones(bins, dtype=bool)
+    for proc in processes:
+        held = np.zeros(bins + 1, dtype=np.int32)
+        for t in traces:
+            if t.process != proc:
+                continue
+            late = t.lateness_ns > threshold_ns
+            lo = (t.release_ns[late] + BIN_NS - 1) // BIN_NS  # bins wholly inside [release, start]
+            hi = (t.release_ns[late] + t.lateness_ns[late]) // BIN_NS
+            ok = hi > lo
+            np.add.at(held, lo[ok], 1)
+            np.add.at(held, hi[ok], -1)
+        held_by_all &= np.cumsum(held[:-1]) > 0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], held_by_all.astype(np.int8), [0]])))
+    return [(int(a) * BIN_NS, int(b) * BIN_NS) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _hit(release_ns: Ints, windows: list[tuple[int, int]], margin_ns: int) -> NDArray[np.bool_]:
+    """Which releases fall in a window widened by ``margin_ns`` on both sides."""
+    hit = np.zeros(len(release_ns), dtype=bool)
+    for a, b in windows:
+        hit |= (release_ns >= a - margin_ns) & (release_ns <= b + margin_ns)
+    return hit
+
+
+def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, cycle_ns: int,
+                 compute_ns: int, threshold_ns: int = STALL_LATENESS_NS) -> dict[str, Any]:
+    """``timing.stalls``: the stall windows and the loop targets judged on the cycles outside them."""
+    traces = load_traces(nodes_dir, time_scale)
+    windows = find_stalls(traces, threshold_ns)
+    margin = int(MARGIN_NS * time_scale)
+    lengths = [b - a for a, b in windows]
+    out: dict[str, Any] = {
+        "lateness_threshold_us": threshold_ns / 1e3, "processes": len({t.process for t in traces}),
+        "count": len(windows), "total_ms": sum(lengths) / 1e6, "longest_ms": max(lengths, default=0) / 1e6,
+        "windows": [[round(a / time_scale / 1e9, 4), (b - a) / 1e6] for a, b in windows[:LISTED]],
+    }
+    jcs = [t for t in traces if t.name.startswith("JC_")]
+    p99, ovr, excluded = [], [], 0
+    for t in jcs:
+        keep = ~_hit(t.release_ns, windows, max(margin, t.period_wall_ns))
+        excluded += int((~keep).sum())
+        lat = np.sort(t.lateness_ns[keep])
+        p99.append(percentile(lat, 99) / 1e3)
+        over = int(((t.lateness_ns + t.duration_ns)[keep] > t.period_wall_ns).sum())
+        ovr.append(100.0 * over / max(int(keep.sum()), 1))
+    missed = None
+    if planner and "jobs" in planner and "job_cycles" in planner:
+        starts = np.array(planner["job_cycles"], dtype=np.int64) * cycle_ns
+        releases = np.round(np.concatenate([starts, starts + compute_ns]) * time_scale).astype(np.int64)
+        n = len(starts)
+        hit = _hit(releases, windows, margin)
+        hit = hit[:n] | hit[n:]
+        missed = sum(1 for (sync, cmd, _), h in zip(planner["jobs"], hit, strict=True) if not h and (
+            sync > SYNC_DEADLINE_NS * time_scale or (cmd is not None and cmd > COMMAND_DEADLINE_NS * time_scale)))
+        out["planner_cycles_excluded"] = int(hit.sum())
+    out["jc_cycles_excluded"] = excluded
+    out["outside"] = {"jc_lateness_p99_us": max(p99, default=None), "jc_overrun_pct": max(ovr, default=None),
+                      "planner_missed": missed}
+    out["targets_outside_stalls"] = {
+        "jc_p99": max(p99) <= JC_P99_TARGET_US if p99 else None,
+        "jc_overruns": max(ovr) <= JC_OVERRUN_TARGET_PCT if ovr else None,
+        "planner_deadlines": missed == 0 if missed is not None else None}
+    return out

@@ -1,0 +1,67 @@
+"""The scheduling a real-time run picks: SCHED_FIFO by default where permitted, else normal, always said."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import pytest
+
+from dualarm_hil.realtime import process
+from dualarm_hil.realtime.command import rt_priority_choice
+from dualarm_hil.realtime.process import DEFAULT_RT_PRIORITY, fifo_refusal, resolve_rt_priority
+
+linux_only = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no sched_setscheduler here")
+
+
+def refuse_fifo(monkeypatch):
+    def refuse(_pid, policy, _param):
+        if policy == os.SCHED_FIFO:
+            raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(process.os, "sched_setscheduler", refuse)
+
+
+@linux_only
+def test_auto_takes_fifo_where_permitted_and_leaves_the_caller_as_it_was():
+    if fifo_refusal(DEFAULT_RT_PRIORITY + 3) is not None:
+        pytest.skip("SCHED_FIFO is not permitted to this user")
+    before = os.sched_getscheduler(0)
+    base, line = resolve_rt_priority("auto", 3)
+    assert base == DEFAULT_RT_PRIORITY
+    assert line.startswith("scheduling: SCHED_FIFO 10-13 (default")
+    assert os.sched_getscheduler(0) == before  # the probe undid itself
+
+
+@linux_only
+def test_auto_falls_back_to_normal_scheduling_and_says_why_when_fifo_is_refused(monkeypatch):
+    refuse_fifo(monkeypatch)
+    base, line = resolve_rt_priority("auto", 3)
+    assert base is None
+    assert "SCHED_OTHER" in line and "SCHED_FIFO 13 refused: Operation not permitted" in line
+    assert "CAP_SYS_NICE" in line
+
+
+@linux_only
+def test_an_explicit_priority_that_is_refused_is_an_error_naming_it(monkeypatch):
+    refuse_fifo(monkeypatch)
+    with pytest.raises(ValueError, match="--rt-priority 20: SCHED_FIFO 23 refused"):
+        resolve_rt_priority(20, 3)
+
+
+def test_off_is_normal_scheduling_and_out_of_range_priorities_are_refused():
+    assert resolve_rt_priority(None, 3)[0] is None
+    assert resolve_rt_priority("off", 3)[0] is None
+    for bad in (0, 97, -5):
+        with pytest.raises(ValueError, match=r"1\.\.96"):
+            resolve_rt_priority(bad, 3)
+    with pytest.raises(ValueError, match="'auto', 'off' or an int"):
+        resolve_rt_priority("fast", 3)
+
+
+def test_the_command_line_takes_auto_off_or_a_number():
+    assert rt_priority_choice("auto") == "auto"
+    assert rt_priority_choice("OFF") is None and rt_priority_choice("none") is None
+    assert rt_priority_choice("15") == 15
+    with pytest.raises(argparse.ArgumentTypeError, match="expected auto, off or a priority"):
+        rt_priority_choice("high")
