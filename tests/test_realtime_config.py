@@ -143,6 +143,9 @@ def test_process_plans_per_layout(tmp_path):
     assert [p.name for p in grouped] == ["plant", "planner", "sensors", "jcs"]
     prio = {p.name: int(p.argv[p.argv.index("--rt-priority") + 1]) for p in grouped}
     assert prio["plant"] > prio["planner"] > prio["jcs"] > prio["sensors"]
+    background = {p.name: int(p.argv[p.argv.index("--rt-priority-background") + 1])
+                  for p in grouped if "--rt-priority-background" in p.argv}
+    assert background == {"planner": prio["sensors"]}  # only its SYNC and plan jobs run above the JCs
     external = process_plan("compact", run_dir=tmp_path, shm="w", spec=spec, time_scale=1.0, t_max_s=10,
                             exclude=("planner", "A1"))
     assert [p.name for p in external] == ["plant", "sensors", "jcs"]

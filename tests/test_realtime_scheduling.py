@@ -65,3 +65,26 @@ def test_the_command_line_takes_auto_off_or_a_number():
     assert rt_priority_choice("15") == 15
     with pytest.raises(argparse.ArgumentTypeError, match="expected auto, off or a priority"):
         rt_priority_choice("high")
+
+
+def test_the_planner_process_runs_only_its_urgent_releases_at_its_own_priority(monkeypatch):
+    from types import SimpleNamespace
+
+    from dualarm_hil.realtime.node_main import NodeProcess
+    from dualarm_hil.realtime.roles import Hosted
+
+    calls = []
+    monkeypatch.setattr(os, "sched_getscheduler", lambda _pid: os.SCHED_FIFO, raising=False)
+    monkeypatch.setattr(os, "sched_setparam", lambda _pid, param: calls.append(param.sched_priority),
+                        raising=False)
+    node = NodeProcess.__new__(NodeProcess)
+    node.args = SimpleNamespace(rt_priority=12, rt_priority_background=10)
+    switch = node._priority_switch(Hosted(urgent=lambda t_ns: t_ns % 250 == 0))
+    for release in (0, 1, 2, 250, 251):
+        switch(release)
+    assert calls == [10, 12, 10]  # down after SYNC, up for the next urgent release, down again
+    node.args = SimpleNamespace(rt_priority=12, rt_priority_background=12)
+    with pytest.raises(ValueError, match="below --rt-priority 12"):
+        node._priority_switch(Hosted(urgent=lambda t_ns: True))
+    node.args = SimpleNamespace(rt_priority=12, rt_priority_background=None)
+    assert node._priority_switch(Hosted(urgent=lambda t_ns: True)) is None

@@ -65,6 +65,9 @@ SINGLE_THREADED = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 #: the JCs (5 ms ticks), the planner (commands due within COMMAND_DEADLINE_NS), then the sensor process, whose
 #: SYNC job (about 2 ms of camera and GNC work) has the loosest deadline: its 20 ms processing latency.
 RT_PRIORITY_OFFSETS = {"plant": 3, "planner": 2, "jcs": 1, "sensors": 0}
+#: The planner runs only its SYNC and plan jobs at its own priority; the rest of its ticks (absorbing the
+#: telemetry and camera frames, preparing FK, factorisation and estimates) wait below the JCs, at P plus this.
+RT_PRIORITY_BACKGROUND = 0
 
 
 def _stalls(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
@@ -112,7 +115,9 @@ def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_sc
     def priority(*kinds: str) -> list[str]:
         if rt_priority is None:
             return []
-        return ["--rt-priority", str(rt_priority + max(RT_PRIORITY_OFFSETS[k] for k in kinds))]
+        background = ["--rt-priority-background", str(rt_priority + RT_PRIORITY_BACKGROUND)] \
+            if "planner" in kinds else []
+        return ["--rt-priority", str(rt_priority + max(RT_PRIORITY_OFFSETS[k] for k in kinds)), *background]
 
     jc_args = ["--jc-config", str(run_dir / "jc_config.json")]
     joints = [j for j in JOINTS if j not in exclude]

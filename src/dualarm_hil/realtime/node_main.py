@@ -16,6 +16,7 @@ import select
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,9 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ready-fd", type=int, default=None, help=argparse.SUPPRESS)
     g.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run the loop SCHED_FIFO at priority N (needs CAP_SYS_NICE; default: normal scheduling)")
+    g.add_argument("--rt-priority-background", type=int, default=None, metavar="N",
+                   help="with --rt-priority, run the steps that are not deadline-critical (all but the planner's "
+                        "SYNC and plan jobs) at this lower SCHED_FIFO priority")
     g.add_argument("--jc-offset-us", type=float, default=JC_OFFSET_NS / 1e3, metavar="US",
                    help="JC ticks this long after the plant step of the same millisecond, plus (i mod 5) ms for "
                         "joint i [%(default)s]")
@@ -215,7 +219,7 @@ class NodeProcess:
                 port.poll()  # anything queued before the epoch is not this run's
             until = None if args.duration is None else int(round(args.duration * 1e9))
             cpu0 = time.process_time()
-            stats = executor.run(until_ns=until, should_stop=stop)
+            stats = executor.run(until_ns=until, should_stop=stop, on_release=self._priority_switch(hosted))
             self.report["loop_cpu_s"] = time.process_time() - cpu0
             self.report["status"] = "stopped" if stats.stopped else "completed"
         except Exception as exc:  # report it; the launcher marks the run failed
@@ -232,6 +236,24 @@ class NodeProcess:
                 block.close()
             restore()
         return 1 if failed else 0
+
+    def _priority_switch(self, hosted: Hosted) -> Callable[[int], None] | None:
+        """With --rt-priority and --rt-priority-background: before each release, the priority its steps need."""
+        high, low, urgent = self.args.rt_priority, self.args.rt_priority_background, hosted.urgent
+        if high is None or low is None or urgent is None or os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return None
+        if not 1 <= low < high:
+            raise ValueError(f"--rt-priority-background {low} must be 1..{high - 1} (below --rt-priority {high})")
+        params = {True: os.sched_param(high), False: os.sched_param(low)}
+        now = [True]
+
+        def switch(release_ns: int) -> None:
+            want = urgent(release_ns)
+            if want != now[0]:
+                os.sched_setparam(0, params[want])
+                now[0] = want
+
+        return switch
 
     def _wait_for_plant(self, block: WireBlock, stop: StopFlag) -> None:
         deadline = time.monotonic() + self.args.shm_timeout

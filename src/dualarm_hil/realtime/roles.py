@@ -44,12 +44,17 @@ class Hosted:
     reporters: list[Callable[[Path | None], dict[str, Any]]] = field(default_factory=list)
     #: A wire block this process created (a stand-alone plant): it closes and unlinks it at the end.
     block: WireBlock | None = None
+    #: The releases (bus ns) whose steps are deadline-critical (the planner's SYNC and plan jobs); under SCHED_FIFO
+    #: with a background priority, the process runs only those at its own priority and the rest below it.
+    urgent: Callable[[int], bool] | None = None
 
     def merge(self, other: Hosted) -> Hosted:
         """Both sets of components in one process."""
+        a, b = self.urgent, other.urgent
+        urgent = a or b if a is None or b is None else (lambda t_ns: a(t_ns) or b(t_ns))
         return Hosted(self.components + other.components, self.dbc_nodes + other.dbc_nodes,
                       self.accept_ids | other.accept_ids, self.reporters + other.reporters,
-                      self.block or other.block)
+                      self.block or other.block, urgent)
 
     def report(self, out_dir: Path | None) -> dict[str, Any]:
         """Every node's report, by node name."""
@@ -179,7 +184,9 @@ def host_planner(system: Any) -> Hosted:
         cycles = sorted(jobs.jobs)
         return {"PLANNER": {**planner_report(planner), "jobs": [jobs.jobs[k] for k in cycles], "job_cycles": cycles}}
 
-    return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report])
+    cycle_ns, compute_ns = planner.config.cycle_ns, planner.config.compute_ns
+    return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report],
+                  urgent=lambda t_ns: t_ns % cycle_ns in (0, compute_ns))
 
 
 def host_sensors(system: Any, block: WireBlock, now_ns: NowFn) -> Hosted:
