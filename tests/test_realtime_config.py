@@ -138,6 +138,8 @@ def test_process_plans_per_layout(tmp_path):
     jc = next(p for p in per_node if p.name == "jc-B3").argv
     assert jc[1:5] == ["-m", "firmware_sim", "--joint", "B3"] and "--jc-config" in jc and "--shm" in jc
     assert jc[jc.index("--interface") + 1] == "udp_multicast"
+    assert float(jc[jc.index("--prepoll-us") + 1]) > 0  # JCs take frames in ahead of their ticks
+    assert "--prepoll-us" not in next(p for p in per_node if p.name == "plant").argv
     grouped = process_plan("grouped", run_dir=tmp_path, shm="w", spec=spec, time_scale=2.0, t_max_s=10,
                            rt_priority=10)
     assert [p.name for p in grouped] == ["plant", "planner", "sensors", "jcs"]

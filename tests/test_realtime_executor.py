@@ -89,6 +89,32 @@ def test_a_frame_reaches_only_the_steps_released_after_it_arrived_and_never_its_
     assert all(0 < s < 0.05 for s in stamps), stamps  # restamped with bus time, not the wall clock
 
 
+def test_a_prepoll_takes_frames_in_ahead_and_the_step_still_gets_exactly_those_arrived_by_its_release():
+    import threading
+
+    channel = f"rt-{uuid.uuid4().hex}"
+    clock = clock_now()
+    with can.Bus(interface="virtual", channel=channel) as a, can.Bus(interface="virtual", channel=channel) as b:
+        ex = RealtimeExecutor(BusPort(b, clock), clock, prepoll_ns=10 * MS)
+        listener = Recorder("listener", 40 * MS)
+        ex.add(listener)
+        timers = []
+        for bus_ms, fid in ((10, 0x201), (35, 0x202), (50, 0x203)):  # before the pre-poll, after it, after the release
+            delay = (clock.mono_at(bus_ms * MS) - time.monotonic_ns()) / 1e9
+            msg = can.Message(arbitration_id=fid, data=b"\x00", is_extended_id=False)
+            timers.append(threading.Timer(delay, a.send, args=(msg,)))
+        for t in timers:
+            t.start()
+        ex.run(until_ns=80 * MS)
+        for t in timers:
+            t.join()
+    got = {t: sorted(m.arbitration_id for m in rx) for t, rx, _ in listener.calls}
+    assert got[40 * MS] == [0x201, 0x202] and got[80 * MS] == [0x203]
+    assert ex.prepolls >= 2
+    with pytest.raises(ValueError, match="prepoll_ns"):
+        RealtimeExecutor(None, clock, prepoll_ns=-1)
+
+
 def test_the_time_scale_slows_every_release_by_one_factor():
     clock = clock_now(scale=3.0)
     c = Recorder("c", 10 * MS)

@@ -31,6 +31,8 @@ from dualarm_hil.realtime.transport import BusPort
 
 #: Longest single sleep, so that a stop request is seen within this much wall time.
 MAX_SLEEP_NS = 20_000_000
+#: No pre-poll when the release is less than this beyond the pre-poll instant already (no idle time to use).
+PREPOLL_MIN_GAP_NS = 200_000
 
 
 @dataclass(eq=False)
@@ -79,9 +81,16 @@ class RealtimeStats:
 class RealtimeExecutor:
     """Steps this process's components at absolute deadlines of a `RunClock`, on a `BusPort` (or no bus)."""
 
-    def __init__(self, port: BusPort | None, clock: RunClock) -> None:
+    def __init__(self, port: BusPort | None, clock: RunClock, *, prepoll_ns: int = 0) -> None:
+        """``prepoll_ns`` > 0: wake that long (wall ns) before each release to take the frames in, so that the
+        release's own poll finds only the last ones and the step starts on time (a CAN controller's receive
+        interrupt does this work on a board); the step still gets exactly the frames that arrived by its release."""
+        if prepoll_ns < 0:
+            raise ValueError(f"prepoll_ns must be >= 0, got {prepoll_ns}")
         self.port = port
         self.clock = clock
+        self.prepoll_ns = int(prepoll_ns)
+        self.prepolls = 0
         self._slots: list[_Slot] = []
         self.now_ns = 0
         self.frames_sent = 0
@@ -150,15 +159,16 @@ class RealtimeExecutor:
                 heapq.heappop(heap)  # this component is done; the others may still have steps before until_ns
                 continue
             target = clock.mono_at(release)
-            while True:
-                if should_stop():
+            if self.prepoll_ns and port is not None and target - mono() > self.prepoll_ns + PREPOLL_MIN_GAP_NS:
+                if self._sleep_until(target - self.prepoll_ns, should_stop):
                     stopped = True
                     break
-                remaining = target - mono()
-                if remaining <= 0:
-                    break
-                time.sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
-            if stopped:
+                arrivals = port.poll()
+                if arrivals:
+                    self._deliver(arrivals)
+                self.prepolls += 1
+            if self._sleep_until(target, should_stop):
+                stopped = True
                 break
             due = []
             while heap and heap[0][0] == release:
@@ -191,6 +201,18 @@ class RealtimeExecutor:
                 cycles += 1
                 heapq.heappush(heap, (slot.first_ns + slot.k * slot.period_ns, slot.priority, entry[2], slot))
         return RealtimeStats(self.now_ns, cycles, self.frames_sent, stopped)
+
+    @staticmethod
+    def _sleep_until(target_mono_ns: int, should_stop: Callable[[], bool]) -> bool:
+        """Sleep to an absolute CLOCK_MONOTONIC instant; True when asked to stop meanwhile."""
+        mono = time.monotonic_ns
+        while True:
+            if should_stop():
+                return True
+            remaining = target_mono_ns - mono()
+            if remaining <= 0:
+                return False
+            time.sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
 
     def _send(self, slot: _Slot, t_ns: int, out: Any) -> None:
         if not isinstance(out, list):

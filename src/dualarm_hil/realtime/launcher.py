@@ -68,6 +68,10 @@ RT_PRIORITY_OFFSETS = {"plant": 3, "planner": 2, "jcs": 1, "sensors": 0}
 #: The planner runs only its SYNC and plan jobs at its own priority; the rest of its ticks (absorbing the
 #: telemetry and camera frames, preparing FK, factorisation and estimates) wait below the JCs, at P plus this.
 RT_PRIORITY_BACKGROUND = 0
+#: The JC processes wake this long (wall µs) before each tick to take in the frames that came meanwhile: on
+#: udp_multicast every frame reaches every process (~10 µs each to receive and drop in Python), and a tick after
+#: the telemetry or command burst would otherwise start 100–300 µs late (docs/realtime.md).
+JC_PREPOLL_US = 300.0
 
 
 def _stalls(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
@@ -103,7 +107,7 @@ class _Proc:
 
 def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_scale: float, t_max_s: float,
                  rt_priority: int | None = None, jc_offset_us: float = JC_OFFSET_NS / 1e3,
-                 exclude: Sequence[str] = ()) -> list[_Proc]:
+                 exclude: Sequence[str] = (), jc_prepoll_us: float = JC_PREPOLL_US) -> list[_Proc]:
     """The node processes of ``layout`` and their command lines (``exclude``: nodes real hardware provides)."""
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
@@ -120,6 +124,7 @@ def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_sc
         return ["--rt-priority", str(rt_priority + max(RT_PRIORITY_OFFSETS[k] for k in kinds)), *background]
 
     jc_args = ["--jc-config", str(run_dir / "jc_config.json")]
+    prepoll = ["--prepoll-us", repr(jc_prepoll_us)] if jc_prepoll_us else []
     joints = [j for j in JOINTS if j not in exclude]
     follow = [j for j in JOINTS if j in exclude]
     plant_extra = ["--follow", ",".join(follow)] if follow else []
@@ -136,9 +141,11 @@ def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_sc
             groups.append((role, ["-m", "dualarm_hil", "node", role, *(plant_extra if role == "plant" else []),
                                   *priority(role)]))
     if layout == "per-node":
-        groups += [(f"jc-{j}", ["-m", "firmware_sim", "--joint", j, *jc_args, *priority("jcs")]) for j in joints]
+        groups += [(f"jc-{j}", ["-m", "firmware_sim", "--joint", j, *jc_args, *priority("jcs"), *prepoll])
+                   for j in joints]
     elif joints:
-        groups.append(("jcs", ["-m", "firmware_sim", "--joints", ",".join(joints), *jc_args, *priority("jcs")]))
+        groups.append(("jcs", ["-m", "firmware_sim", "--joints", ",".join(joints), *jc_args, *priority("jcs"),
+                               *prepoll]))
     nodes = run_dir / "nodes"
     logs = run_dir / "logs"
     return [_Proc(name, [py, *argv, *common, "--name", name, "--results", str(nodes / f"{name}.json")],

@@ -69,6 +69,10 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rt-priority-background", type=int, default=None, metavar="N",
                    help="with --rt-priority, run the steps that are not deadline-critical (all but the planner's "
                         "SYNC and plan jobs) at this lower SCHED_FIFO priority")
+    g.add_argument("--prepoll-us", type=float, default=0.0, metavar="US",
+                   help="wake US before each release to take the frames in, so that the step starts on time "
+                        "(what a board's CAN receive interrupt does; useful where every frame reaches every "
+                        "process, as on udp_multicast) [%(default)s: off]")
     g.add_argument("--jc-offset-us", type=float, default=JC_OFFSET_NS / 1e3, metavar="US",
                    help="JC ticks this long after the plant step of the same millisecond, plus (i mod 5) ms for "
                         "joint i [%(default)s]")
@@ -210,7 +214,7 @@ class NodeProcess:
 
                 own, accept = node_ids(load_database(), hosted.dbc_nodes)
                 port = BusPort(bus, clock, own_ids=own, accept_ids=accept | hosted.accept_ids)
-            executor = RealtimeExecutor(port, clock)
+            executor = RealtimeExecutor(port, clock, prepoll_ns=int(round(args.prepoll_us * 1e3)))
             for component, opts in hosted.components:
                 executor.add(component, **opts)
             if block is not None and any(type(c).__name__ == "JointController" for c in executor.components):
