@@ -72,6 +72,14 @@ def report(s: dict) -> bool:
     verdict = {"JC p99 <= 1 ms": targets["jc_p99"], "JC overruns <= 0.1 %": targets["jc_overruns"],
                "no missed planner deadline": targets["planner_deadlines"]}
     print("  targets: " + ", ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in verdict.items()))
+    stalls = timing.get("stalls") or {}
+    if stalls.get("count") is not None:
+        outside = stalls["targets_outside_stalls"]
+        print(f"  machine stalls: {stalls['count']} ({stalls['total_ms']:.1f} ms in all, longest "
+              f"{stalls['longest_ms']:.1f} ms); outside them: JC p99 {stalls['outside']['jc_lateness_p99_us']:.0f} us, "
+              f"overruns {stalls['outside']['jc_overrun_pct']:.3f} %, planner missed "
+              f"{stalls['outside']['planner_missed']}: targets "
+              + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in outside.items()))
     return all(verdict.values())
 
 

@@ -88,3 +88,17 @@ def test_the_planner_process_runs_only_its_urgent_releases_at_its_own_priority(m
         node._priority_switch(Hosted(urgent=lambda t_ns: True))
     node.args = SimpleNamespace(rt_priority=12, rt_priority_background=None)
     assert node._priority_switch(Hosted(urgent=lambda t_ns: True)) is None
+
+
+def test_the_collector_watch_counts_collections_and_their_longest_pause():
+    import gc
+
+    from dualarm_hil.realtime.process import GcWatch
+
+    with GcWatch() as watch:
+        gc.collect()
+        gc.collect(0)
+    report = watch.report()
+    assert report["collections"][2] >= 1 and report["collections"][0] >= 1
+    assert report["max_pause_us"][2] > 0
+    assert watch._callback not in gc.callbacks  # removed on exit

@@ -145,8 +145,11 @@ class RealtimeExecutor:
                 slot.inbox.extend(arrivals)
 
     def run(self, *, until_ns: int | None = None, should_stop: Callable[[], bool] = lambda: False,
-            on_release: Callable[[int], None] | None = None) -> RealtimeStats:
-        """Step every component up to its time ``until_ns`` (inclusive), or until ``should_stop()`` is true."""
+            before_wait: Callable[[int], None] | None = None) -> RealtimeStats:
+        """Step every component up to its time ``until_ns`` (inclusive), or until ``should_stop()`` is true.
+
+        ``before_wait(release)`` is called with each release before the executor sleeps towards it (e.g. to set
+        the scheduling priority the release's steps need: it must hold from the wake-up on)."""
         clock, port = self.clock, self.port
         heap = [(s.first_ns + s.k * s.period_ns, s.priority, i, s) for i, s in enumerate(self._slots)]
         heapq.heapify(heap)
@@ -159,6 +162,8 @@ class RealtimeExecutor:
                 heapq.heappop(heap)  # this component is done; the others may still have steps before until_ns
                 continue
             target = clock.mono_at(release)
+            if before_wait is not None:
+                before_wait(release)
             if self.prepoll_ns and port is not None and target - mono() > self.prepoll_ns + PREPOLL_MIN_GAP_NS:
                 if self._sleep_until(target - self.prepoll_ns, should_stop):
                     stopped = True
@@ -180,8 +185,6 @@ class RealtimeExecutor:
                 if arrivals:
                     self._deliver(arrivals)
             self.now_ns = release
-            if on_release is not None:
-                on_release(release)
             for entry in due:
                 slot = entry[3]
                 rx = slot.take(release) if slot.can_node else []

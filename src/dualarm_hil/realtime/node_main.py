@@ -25,6 +25,7 @@ import can.cli
 from dualarm_hil.realtime.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.process import (
     ENV_PARENT_PID,
+    GcWatch,
     StopFlag,
     die_with_parent,
     leave_real_time,
@@ -223,7 +224,9 @@ class NodeProcess:
                 port.poll()  # anything queued before the epoch is not this run's
             until = None if args.duration is None else int(round(args.duration * 1e9))
             cpu0 = time.process_time()
-            stats = executor.run(until_ns=until, should_stop=stop, on_release=self._priority_switch(hosted))
+            with GcWatch() as collector:
+                stats = executor.run(until_ns=until, should_stop=stop, before_wait=self._priority_switch(hosted))
+            self.report["gc"] = collector.report()
             self.report["loop_cpu_s"] = time.process_time() - cpu0
             self.report["status"] = "stopped" if stats.stopped else "completed"
         except Exception as exc:  # report it; the launcher marks the run failed
@@ -242,7 +245,8 @@ class NodeProcess:
         return 1 if failed else 0
 
     def _priority_switch(self, hosted: Hosted) -> Callable[[int], None] | None:
-        """With --rt-priority and --rt-priority-background: before each release, the priority its steps need."""
+        """With --rt-priority and --rt-priority-background: before sleeping towards each release, the priority its
+        steps need (an urgent release must wake the process at its own priority, not behind the JCs)."""
         high, low, urgent = self.args.rt_priority, self.args.rt_priority_background, hosted.urgent
         if high is None or low is None or urgent is None or os.sched_getscheduler(0) != os.SCHED_FIFO:
             return None

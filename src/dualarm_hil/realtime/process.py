@@ -11,6 +11,7 @@ import gc
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 
 PR_SET_PDEATHSIG = 1
@@ -130,6 +131,36 @@ def tune_for_real_time(rt_priority: int | None = None) -> list[str]:
     gc.collect()
     gc.freeze()  # what set-up allocated is never scanned again: shorter collector pauses in the loop
     return notes
+
+
+class GcWatch:
+    """Counts the collector's runs per generation in this process and their longest pause (a loop's stall that
+    is the interpreter's, not the machine's)."""
+
+    def __init__(self) -> None:
+        self.collections = [0, 0, 0]
+        self.max_pause_ns = [0, 0, 0]
+        self._t0 = 0
+
+    def __enter__(self) -> GcWatch:
+        gc.callbacks.append(self._callback)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        if self._callback in gc.callbacks:
+            gc.callbacks.remove(self._callback)
+
+    def _callback(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter_ns()
+            return
+        g = int(info.get("generation", 0))
+        self.collections[g] += 1
+        self.max_pause_ns[g] = max(self.max_pause_ns[g], time.perf_counter_ns() - self._t0)
+
+    def report(self) -> dict[str, list[float]]:
+        """Collections and the longest pause [µs] per generation."""
+        return {"collections": list(self.collections), "max_pause_us": [v / 1e3 for v in self.max_pause_ns]}
 
 
 def leave_real_time() -> None:
