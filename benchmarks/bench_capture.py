@@ -20,8 +20,9 @@ from dualarm_hil.system.lockstep_run import run_capture
 def timed_run(cfg: RunConfig) -> dict:
     """One run with the planner's work timed from outside (the node reads no clock), summed per cycle.
 
-    A cycle's planning is `_prepare` (FK and the solver's factorisation, once the telemetry is in) plus `_plan`
-    at the release; its joint-rate cost is `_factor` plus `_solve`, wherever they ran.
+    A cycle's planning is `_prepare` (FK and the solver's factorisation, once the telemetry is in) and
+    `_prepare_estimates` (Step 4's filter update, once the camera frames are in) plus `_plan` at the release;
+    its joint-rate cost is `_factor` plus `_solve`, wherever they ran.
     """
     import dualarm_hil.planner.node as node_mod
 
@@ -29,14 +30,15 @@ def timed_run(cfg: RunConfig) -> dict:
     plan_by_cycle: dict[int, float] = {}
     solve_by_cycle: dict[int, float] = {}
     now = {"cycle": 0}
-    originals = {name: getattr(cls, name) for name in ("_prepare", "_plan", "_factor", "_solve")}
+    names = ("_prepare", "_prepare_estimates", "_plan", "_factor", "_solve")
+    originals = {name: getattr(cls, name) for name in names}
 
     def timed(name: str, into: dict[int, float], sets_cycle: bool):
         orig = originals[name]
 
         def wrapper(self, *args):
             if sets_cycle:
-                now["cycle"] = args[0] // self.config.cycle_ns
+                now["cycle"] = args[0] // self.config.cycle_ns  # _prepare_estimates follows its cycle's _prepare
             t0 = time.perf_counter()
             try:
                 return orig(self, *args)
@@ -45,6 +47,7 @@ def timed_run(cfg: RunConfig) -> dict:
         return wrapper
 
     cls._prepare = timed("_prepare", plan_by_cycle, True)
+    cls._prepare_estimates = timed("_prepare_estimates", plan_by_cycle, False)
     cls._plan = timed("_plan", plan_by_cycle, True)
     cls._factor = timed("_factor", solve_by_cycle, False)
     cls._solve = timed("_solve", solve_by_cycle, False)
