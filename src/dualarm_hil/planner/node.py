@@ -309,25 +309,29 @@ class PlannerNode(NodeBase):
         the measurement with its FK and update a copy of that arm's handle estimator (Step 4). The plan adopts the
         copy when the measurement, the pairing and the estimator are still those, so the results do not change."""
         prepared = self._prepared
-        if prepared is None or prepared[1] != self._inputs_key():
+        if prepared is None:
             return
-        fk = prepared[2]
-        t_tel = min(s.t_ns for s in self.telemetry.values())
-        history: list[tuple[int, RobotFK]] | None = None
+        due = []
         for k in self.mission_arms:
             cam = self.camera.get(k)
             if cam is None or k in self.captured:
                 continue
+            est = self.estimators[k]
+            if est.t is not None and cam.taken_ns / 1e9 <= est.t:
+                continue  # a measurement the filter has already had: the plan's update is a no-op
             key = self._estimate_key(k, cam)
-            if k in self._estimates and self._estimates[k][0] == key:
-                continue
-            if history is None:
-                history = self._history_with(t_tel, fk)
+            if k not in self._estimates or self._estimates[k][0] != key:
+                due.append((k, cam, est, key))
+        if not due or prepared[1] != self._inputs_key():
+            return  # nothing new to filter, or the FK prepared is no longer the plan's
+        fk = prepared[2]
+        history = self._history_with(min(s.t_ns for s in self.telemetry.values()), fk)
+        for k, cam, est, key in due:
             paired = self._fk_at(history, cam.taken_ns, fk)
             p_h, A_h = self._handle_pose(paired.arms[k], cam)
-            est = self.estimators[k].copy()
-            est.update(cam.taken_ns / 1e9, p_h, A_h)
-            self._estimates[k] = (key, paired, p_h, A_h, est)
+            ahead = est.copy()
+            ahead.update(cam.taken_ns / 1e9, p_h, A_h)
+            self._estimates[k] = (key, paired, p_h, A_h, ahead)
 
     def _plan(self, t_ns: int) -> list[can.Message]:
         cfg = self.config
