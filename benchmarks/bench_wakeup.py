@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """The platform's floor for real-time loops: one process sleeping to absolute 1 ms deadlines, nothing else to do.
 
-    python benchmarks/bench_wakeup.py [--seconds S] [--period-us P] [--rt-priority N]
+    python benchmarks/bench_wakeup.py [--seconds S] [--period-us P] [--rt-priority N] [--spin-us U]
 
 Prints the wake-up lateness (p50, p99, p99.9, max) and the stalls over 1 ms and 5 ms with when they happened, and
 the hypervisor's steal time over the run. What a lone sleeper cannot meet, no layout of the HIL's processes can.
+With --spin-us it sleeps to U µs before each deadline and spins the rest (is the stall in waking up, or in running?).
 """
 
 from __future__ import annotations
@@ -31,26 +32,30 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="how long to run [%(default)s]")
     ap.add_argument("--period-us", type=int, default=1000, help="loop period [%(default)s µs]")
     ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority (default: SCHED_OTHER)")
+    ap.add_argument("--spin-us", type=int, default=0, help="sleep to this long before each deadline, then spin [0]")
     args = ap.parse_args()
     notes = tune_for_real_time(args.rt_priority)
     for note in notes:
         print("note:", note)
     period = args.period_us * 1000
+    spin = args.spin_us * 1000
     n = int(args.seconds * 1e9 // period)
     late = []
     steal0 = steal_s()
     t0 = time.monotonic_ns() + period
     for k in range(n):
         target = t0 + k * period
-        remaining = target - time.monotonic_ns()
+        remaining = target - spin - time.monotonic_ns()
         if remaining > 0:
             time.sleep(remaining / 1e9)
+        while time.monotonic_ns() < target:
+            pass
         late.append(time.monotonic_ns() - target)
     steal = steal_s() - steal0
     values = sorted(late)
     stalls = [(k * period / 1e9, v / 1e6) for k, v in enumerate(late) if v > 5_000_000]
     policy = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority else "SCHED_OTHER"
-    print(f"lone sleeper, {args.period_us} µs period, {policy}, "
+    print(f"lone sleeper, {args.period_us} µs period, {policy}, spin {args.spin_us} µs, "
           f"{n} cycles, load {os.getloadavg()[0]:.2f}, steal {steal:.2f} s")
     print(f"  lateness p50 {percentile(values, 50) / 1e3:.0f} µs, p99 {percentile(values, 99) / 1e3:.0f} µs, "
           f"p99.9 {percentile(values, 99.9) / 1e3:.0f} µs, max {values[-1] / 1e3:.0f} µs")
