@@ -6,9 +6,9 @@ the run, the plant included, was held at once is a *stall*: none of the loops co
 plant outranks every other loop and its step is ~0.2 ms, so a stall there means the CPUs were taken from the run
 (the hypervisor, or kernel work above the loops); under normal scheduling the run's own long steps can cause one.
 
-The loop targets are then also judged on the cycles outside the stalls (each window widened by the longest
-period, for the releases it hit and the catch-up behind it), next to the strict verdict, which stays the one in
-``timing.targets``: this tells a miss of the schedule from a stop of the machine.
+The loop targets are then also judged on the cycles outside the stalls (each window widened by `MARGIN_NS`, or
+a loop's own period if longer, for the releases it hit and the catch-up behind it), next to the strict verdict,
+which stays the one in ``timing.targets``: this tells a miss of the schedule from a stop of the machine.
 """
 
 from __future__ import annotations
