@@ -89,28 +89,32 @@ def test_a_frame_reaches_only_the_steps_released_after_it_arrived_and_never_its_
     assert all(0 < s < 0.05 for s in stamps), stamps  # restamped with bus time, not the wall clock
 
 
-def test_a_prepoll_takes_frames_in_ahead_and_the_step_still_gets_exactly_those_arrived_by_its_release():
-    import threading
+class ScriptedPort:
+    """A bus port whose polls return scripted frames (bus ms, id), one batch per call, and record when they came."""
 
-    channel = f"rt-{uuid.uuid4().hex}"
-    clock = clock_now()
-    with can.Bus(interface="virtual", channel=channel) as a, can.Bus(interface="virtual", channel=channel) as b:
-        ex = RealtimeExecutor(BusPort(b, clock), clock, prepoll_ns=10 * MS)
-        listener = Recorder("listener", 40 * MS)
-        ex.add(listener)
-        timers = []
-        for bus_ms, fid in ((10, 0x201), (35, 0x202), (50, 0x203)):  # before the pre-poll, after it, after the release
-            delay = (clock.mono_at(bus_ms * MS) - time.monotonic_ns()) / 1e9
-            msg = can.Message(arbitration_id=fid, data=b"\x00", is_extended_id=False)
-            timers.append(threading.Timer(delay, a.send, args=(msg,)))
-        for t in timers:
-            t.start()
-        ex.run(until_ns=80 * MS)
-        for t in timers:
-            t.join()
-    got = {t: sorted(m.arbitration_id for m in rx) for t, rx, _ in listener.calls}
-    assert got[40 * MS] == [0x201, 0x202] and got[80 * MS] == [0x203]
-    assert ex.prepolls >= 2
+    def __init__(self, clock: RunClock, batches: list[list[tuple[int, int]]]) -> None:
+        self.clock, self.batches, self.polled_at = clock, batches, []
+
+    def poll(self) -> list[can.Message]:
+        self.polled_at.append(self.clock.bus_now_ns())
+        batch = self.batches.pop(0) if self.batches else []
+        return [can.Message(timestamp=ms / 1e3, arbitration_id=fid, data=b"\x00", is_extended_id=False)
+                for ms, fid in batch]
+
+
+def test_a_prepoll_takes_frames_in_ahead_and_the_step_still_gets_exactly_those_arrived_by_its_release():
+    clock = clock_now(lead_ns=50 * MS)  # time for the first release's pre-poll too
+    # polls in order: pre-poll and poll of the releases at 0, 40 and 80 ms
+    port = ScriptedPort(clock, [[], [], [(10, 0x201)], [(35, 0x202), (41, 0x203)], [], [(79, 0x204)]])
+    ex = RealtimeExecutor(port, clock, prepoll_ns=10 * MS)  # type: ignore[arg-type]
+    listener = Recorder("listener", 40 * MS)
+    ex.add(listener)
+    ex.run(until_ns=80 * MS)
+    got = {t: [m.arbitration_id for m in rx] for t, rx, _ in listener.calls}
+    # what the pre-poll took in and what the release's own poll found both reach the step; a frame stamped after
+    # the release waits for the next one
+    assert got == {0: [], 40 * MS: [0x201, 0x202], 80 * MS: [0x203, 0x204]}
+    assert ex.prepolls == 3 and len(port.polled_at) == 6
     with pytest.raises(ValueError, match="prepoll_ns"):
         RealtimeExecutor(None, clock, prepoll_ns=-1)
 
