@@ -20,12 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dualarm_hil.realtime.summary import (
-    COMMAND_DEADLINE_NS,
-    JC_OVERRUN_TARGET_PCT,
-    JC_P99_TARGET_US,
-    SYNC_DEADLINE_NS,
-)
+from dualarm_hil.realtime.summary import loop_targets, missed_deadline
 from dualarm_hil.realtime.timing import percentile
 
 Ints = NDArray[np.int64]
@@ -123,21 +118,21 @@ def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | N
         p99.append(percentile(lat, 99) / 1e3)
         over = int(((t.lateness_ns + t.duration_ns)[keep] > t.period_wall_ns).sum())
         ovr.append(100.0 * over / max(int(keep.sum()), 1))
-    missed = None
+    missed, cycles = None, 0
     if planner and "jobs" in planner and "job_cycles" in planner:
         starts = np.array(planner["job_cycles"], dtype=np.int64) * cycle_ns
         releases = np.round(np.concatenate([starts, starts + compute_ns]) * time_scale).astype(np.int64)
         n = len(starts)
         hit = _hit(releases, windows, margin)
         hit = hit[:n] | hit[n:]
-        missed = sum(1 for (sync, cmd, _), h in zip(planner["jobs"], hit, strict=True) if not h and (
-            sync > SYNC_DEADLINE_NS * time_scale or (cmd is not None and cmd > COMMAND_DEADLINE_NS * time_scale)))
+        missed = sum(1 for job, h in zip(planner["jobs"], hit, strict=True)
+                     if not h and missed_deadline(job, time_scale))
+        cycles = n
         out["planner_cycles_excluded"] = int(hit.sum())
     out["jc_cycles_excluded"] = excluded
     out["outside"] = {"jc_lateness_p99_us": max(p99, default=None), "jc_overrun_pct": max(ovr, default=None),
                       "planner_missed": missed}
-    out["targets_outside_stalls"] = {
-        "jc_p99": max(p99) <= JC_P99_TARGET_US if p99 else None,
-        "jc_overruns": max(ovr) <= JC_OVERRUN_TARGET_PCT if ovr else None,
-        "planner_deadlines": missed == 0 if missed is not None else None}
+    out["targets_outside_stalls"] = loop_targets(
+        {"loops": len(p99), "lateness_p99_us": max(p99, default=None), "overrun_pct": max(ovr, default=None)},
+        {"cycles": cycles, "missed": missed})
     return out

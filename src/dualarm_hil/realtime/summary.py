@@ -8,6 +8,7 @@ per node loop lateness and overruns, the planner's deadlines, each process's exi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from types import SimpleNamespace
 from typing import Any
 
@@ -55,6 +56,14 @@ def worst(timing: dict[str, dict[str, Any]], prefix: str) -> dict[str, Any]:
             "overruns": sum(t["overruns"] for t in loops)}
 
 
+def missed_deadline(job: Sequence[int | None], time_scale: float) -> bool:
+    """Whether one planner cycle's job timing (`roles.PlannerJobs`: SYNC lateness, commands on the bus after the
+    planning release, the step) missed the SYNC or the command deadline."""
+    sync_ns, cmd_ns = job[0], job[1]
+    assert sync_ns is not None
+    return sync_ns > SYNC_DEADLINE_NS * time_scale or (cmd_ns is not None and cmd_ns > COMMAND_DEADLINE_NS * time_scale)
+
+
 def planner_deadlines(planner: dict[str, Any] | None, time_scale: float) -> dict[str, Any]:
     """Missed planner deadlines from the planner report's per-cycle job timing (`roles.PlannerJobs`)."""
     if not planner or "jobs" not in planner:
@@ -68,7 +77,7 @@ def planner_deadlines(planner: dict[str, Any] | None, time_scale: float) -> dict
         if cmd_ns is not None:
             cmd_done.append(cmd_ns)
             cmd_step.append(step_ns)
-        if sync_ns > sync_ok or (cmd_ns is not None and cmd_ns > cmd_ok):
+        if missed_deadline((sync_ns, cmd_ns), time_scale):
             missed += 1
     sync_late.sort()
     cmd_done.sort()
