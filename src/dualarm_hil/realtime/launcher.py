@@ -333,8 +333,8 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
         status, error = "interrupted", f"signal {run.stop.signal}"
     reports = _reports(run)
     table = _table(reports, system.plant if system is not None else None)
-    loops = timing_of(reports)
-    jcs, deadlines = worst(loops, "JC_"), planner_deadlines(nodes_of(reports).get("PLANNER"), time_scale)
+    loops, planner = timing_of(reports), nodes_of(reports).get("PLANNER")
+    jcs, deadlines = worst(loops, "JC_"), planner_deadlines(planner, time_scale)
     timing = {"executor": "realtime", "time_scale": time_scale, "layout": layout, "run_id": run.run_id,
               "scheduling": {"policy": "SCHED_OTHER" if base_priority is None else "SCHED_FIFO",
                              "rt_priority": base_priority, "reason": scheduling},
@@ -342,7 +342,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
               "epoch_wall_ns": epoch, "startup_s": None if started_at is None else started_at - wall0,
               "nodes": loops, "joint_controllers": jcs, "planner_deadlines": deadlines,
               "targets": loop_targets(jcs, deadlines),
-              "stalls": _stalls(out / "nodes", time_scale, nodes_of(reports).get("PLANNER"), system),
+              "stalls": _stalls(out / "nodes", time_scale, planner, system),
               "processes": {p.name: {"pid": p.popen.pid if p.popen else None,
                                      "exit_code": p.popen.returncode if p.popen else None, "killed": p.killed,
                                      "status": reports.get(p.name, {}).get("status", "no report"),
