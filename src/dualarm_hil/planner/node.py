@@ -34,7 +34,7 @@ from dualarm_hil.planner.inverse import (
 from dualarm_hil.planner.sspdr import DampedFactor, DampingParams
 from dualarm_hil.planner.target_estimator import EstimatorParams, HandleEstimator
 from dualarm_hil.planner.velocity import VelocityGains, in_capture_box, orientation_error, plan_ee_velocity
-from dualarm_hil.robot.kinematics import RobotFK, jacobian_manipulator, robot_fk, translated
+from dualarm_hil.robot.kinematics import ArmFK, RobotFK, jacobian_manipulator, robot_fk, translated
 from dualarm_hil.robot.momentum import generalized_jacobian, momentum
 from dualarm_hil.robot.params import ARMS, Robot
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx, matrix_from_rotvec
@@ -281,13 +281,16 @@ class PlannerNode(NodeBase):
         fk = self._fk(theta, A0)
         self._prepared = (start, self._inputs_key(), fk, self._factor(fk, w0))
 
-    def _history_with(self, t_tel: int, fk: RobotFK) -> list[tuple[int, RobotFK]]:
-        """The FK history as it is once the plan has added ``fk`` of the telemetry at ``t_tel`` (as `_plan` does)."""
-        history = list(self._fk_history)
+    @staticmethod
+    def _remember(history: deque[tuple[int, RobotFK]], t_tel: int, fk: RobotFK) -> None:
+        """Add ``fk`` of the telemetry at ``t_tel`` unless it is the newest entry already (the oldest drops out)."""
         if not history or history[-1][0] != t_tel:
             history.append((t_tel, fk))
-            if len(history) > (self._fk_history.maxlen or len(history)):
-                del history[0]
+
+    def _history_with(self, t_tel: int, fk: RobotFK) -> deque[tuple[int, RobotFK]]:
+        """The FK history as it is once the plan has remembered ``fk`` of the telemetry at ``t_tel``."""
+        history = deque(self._fk_history, maxlen=self._fk_history.maxlen)
+        self._remember(history, t_tel, fk)
         return history
 
     @staticmethod
@@ -296,7 +299,8 @@ class PlannerNode(NodeBase):
         best = min(history, key=lambda item: abs(item[0] - t_ns), default=None)
         return default if best is None else best[1]
 
-    def _handle_pose(self, afk_m, cam: CameraSample) -> tuple[Array, Array]:
+    @staticmethod
+    def _handle_pose(afk_m: ArmFK, cam: CameraSample) -> tuple[Array, Array]:
         """The handle's pose in Σ_I from the EE pose (at the camera's sampling time) and the camera's r_eh, A_eh."""
         return afk_m.p_e + afk_m.A_e @ cam.r_eh, afk_m.A_e @ cam.A_eh
 
@@ -348,8 +352,7 @@ class PlannerNode(NodeBase):
             self.stats.prepared_used += 1
         else:
             fk = self._fk(theta, A0)
-        if not self._fk_history or self._fk_history[-1][0] != t_tel:
-            self._fk_history.append((t_tel, fk))
+        self._remember(self._fk_history, t_tel, fk)
         out: list[can.Message] = []
         xdot: dict[str, Array] = {}
         entry: dict = {"t": t_ns / 1e9}
