@@ -139,6 +139,12 @@ class RealtimeExecutor:
         return {s.name: {"lateness_ns": s.timing.lateness, "duration_ns": s.timing.durations,
                          "first_release_ns": s.first_ns, "period_ns": s.period_ns} for s in self._slots}
 
+    def _take_in(self, port: BusPort) -> None:
+        """Poll the bus and put what arrived in every CAN node's inbox."""
+        arrivals = port.poll()
+        if arrivals:
+            self._deliver(arrivals)
+
     def _deliver(self, arrivals: Sequence[can.Message], sender: _Slot | None = None) -> None:
         for slot in self._slots:
             if slot.can_node and slot is not sender:
@@ -168,9 +174,7 @@ class RealtimeExecutor:
                 if self._sleep_until(target - self.prepoll_ns, should_stop):
                     stopped = True
                     break
-                arrivals = port.poll()
-                if arrivals:
-                    self._deliver(arrivals)
+                self._take_in(port)
                 self.prepolls += 1
             if self._sleep_until(target, should_stop):
                 stopped = True
@@ -181,9 +185,7 @@ class RealtimeExecutor:
                 if until_ns is None or release - entry[3].offset_ns <= until_ns:
                     due.append(entry)
             if port is not None:
-                arrivals = port.poll()
-                if arrivals:
-                    self._deliver(arrivals)
+                self._take_in(port)
             self.now_ns = release
             for entry in due:
                 slot = entry[3]
