@@ -47,3 +47,13 @@ def test_a_miss_with_no_stall_to_explain_it_points_at_the_measurement_of_the_cpu
 def test_all_targets_held_is_said_as_such():
     text = printed(summary(targets={"jc_p99": True, "jc_overruns": True, "planner_deadlines": True}))
     assert "loop targets held" in text and "not held" not in text
+
+
+def test_a_run_that_failed_before_its_processes_started_prints_no_empty_loop_table():
+    s = summary(targets={"jc_p99": None, "jc_overruns": None, "planner_deadlines": None})
+    s["bus"].update(frames_logged=0, logs=[])
+    s["timing"]["nodes"] = {}
+    text = printed(s)
+    assert "no bus log (the bus was never opened)" in text and "frames logged to" not in text
+    assert "real-time loops: none ran" in text and "lateness p50" not in text
+    assert "loop targets" not in text

@@ -87,8 +87,13 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
 
     timing = summary["timing"]
     bus = summary.get("bus", {})
+    logs = ", ".join(bus.get("logs", []))
     console.print(f"bus: python-can {bus.get('interface')} {bus.get('channel')} ({bus.get('reason')}), "
-                  f"{bus.get('frames_logged')} frames logged to {', '.join(bus.get('logs', []))}", markup=False)
+                  + (f"{bus.get('frames_logged')} frames logged to {logs}" if logs else "no bus log (the bus was "
+                     "never opened)"), markup=False)
+    if not timing["nodes"]:
+        console.print("real-time loops: none ran (the run ended before its processes started)", markup=False)
+        return
     t = Table(title=f"real-time loops (time scale {timing['time_scale']:g}, layout {timing['layout']}; wall µs)")
     for col in ("node", "period ms", "cycles", "lateness p50", "p99", "max", "overruns"):
         t.add_column(col, justify="right" if col != "node" else "left")

@@ -47,7 +47,13 @@ from dualarm_hil.realtime.summary import (
     timing_of,
     worst,
 )
-from dualarm_hil.realtime.transport import IN_PROCESS_INTERFACES, BusError, BusSpec, resolve_bus
+from dualarm_hil.realtime.transport import (
+    IN_PROCESS_INTERFACES,
+    BusError,
+    BusSpec,
+    one_handle_hint,
+    resolve_bus,
+)
 
 Array = NDArray[np.float64]
 LAYOUTS = ("per-node", "grouped", "compact")
@@ -197,7 +203,8 @@ class _Launch:
             if self.stop():
                 raise KeyboardInterrupt
             if (why := self.failed_process()) is not None:
-                raise RuntimeError(f"{why} (before the start)")
+                hint = one_handle_hint(self.spec) if "cannot open" in why else ""
+                raise RuntimeError(f"{why} (before the start){hint}")
             if time.monotonic() > deadline:
                 raise TimeoutError(f"processes not ready after {timeout_s:.0f} s: {', '.join(sorted(waiting))} "
                                    f"(logs in {self.out / 'logs'})")

@@ -31,6 +31,9 @@ UDP_GROUP = "239.74.163.2"
 UDP_PORT = 43113
 #: Interfaces whose buses reach other processes (the python-can 'virtual' bus lives inside one process).
 IN_PROCESS_INTERFACES = frozenset({"virtual"})
+#: Interfaces that let several processes hold a handle on one channel at once, as a real-time run needs: every
+#: node process and the launcher's bus logger open their own.
+MULTI_HANDLE_INTERFACES = frozenset({"socketcan", "udp_multicast", "socketcand"})
 
 
 def net_interface_exists(name: str, sys_class_net: Path = Path("/sys/class/net")) -> bool:
@@ -83,6 +86,15 @@ class BusSpec:
 
 class BusError(RuntimeError):
     """The bus could not be configured or opened (the message names the interface and what failed)."""
+
+
+def one_handle_hint(spec: BusSpec) -> str:
+    """Why a node process may fail to open a bus the launcher's logger could open: the adapter's one handle."""
+    if spec.interface in MULTI_HANDLE_INTERFACES:
+        return ""
+    return (f"; every node process and the bus logger open their own handle on {spec.interface} {spec.channel}: "
+            "where its driver admits one handle only, use the adapter's SocketCAN driver (Linux), or bridge it to "
+            "vcan0 with python -m can.bridge and run on vcan0 (docs/real-hardware.md)")
 
 
 def resolve_bus(interface: str | None = None, channel: str | int | None = None, bitrate: int | None = None,
