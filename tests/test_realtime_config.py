@@ -50,6 +50,17 @@ def test_default_bus_is_udp_multicast_without_vcan0_and_says_why(no_can_env):
     assert "no vcan0" in spec.describe()
 
 
+def test_udp_multicast_stays_on_this_host_unless_a_hop_limit_is_given(no_can_env):
+    default = resolve_bus(sys_class_net=net(no_can_env, "lo", "eth0"))
+    explicit = resolve_bus("udp_multicast")
+    for spec in (default, explicit):
+        assert spec.kwargs["hop_limit"] == 0 and "host-local: hop_limit=0" in spec.describe()
+        assert spec.cli_args()[-2:] == ["--bus-kwargs", "hop_limit=0"]
+    given = resolve_bus("udp_multicast", bus_kwargs={"hop_limit": 1})
+    assert given.kwargs["hop_limit"] == 1 and "host-local" not in given.describe()
+    assert "hop_limit" not in resolve_bus("virtual", "x").kwargs
+
+
 def test_explicit_options_beat_the_environment_which_beats_the_default(no_can_env, monkeypatch):
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "envchan")
@@ -59,9 +70,9 @@ def test_explicit_options_beat_the_environment_which_beats_the_default(no_can_en
     assert "CAN_INTERFACE" in env.reason
     explicit = resolve_bus("udp_multicast", UDP_GROUP, bitrate=500000, bus_kwargs={"port": 45000})
     assert (explicit.interface, explicit.channel, explicit.bitrate, explicit.kwargs) == \
-        ("udp_multicast", UDP_GROUP, 500000, {"port": 45000})
+        ("udp_multicast", UDP_GROUP, 500000, {"port": 45000, "hop_limit": 0})
     assert explicit.cli_args() == ["--interface", "udp_multicast", "--channel", UDP_GROUP, "--bitrate", "500000",
-                                   "--bus-kwargs", "port=45000"]
+                                   "--bus-kwargs", "hop_limit=0", "port=45000"]
     # as in python-can (can.util.load_config), what is not given explicitly still comes from the environment
     assert resolve_bus("udp_multicast").channel == "envchan"
 

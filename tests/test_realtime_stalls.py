@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dualarm_hil.realtime.node_main import trace_path, write_traces
-from dualarm_hil.realtime.stalls import find_stalls, load_traces, stall_report
+from dualarm_hil.realtime.stalls import find_stalls, hold_windows, judge_outside, load_traces, stall_report
 
 MS = 1_000_000
 
@@ -78,3 +78,26 @@ def test_planner_deadlines_missed_in_a_stall_are_left_out_and_the_others_counted
     assert report["outside"]["planner_missed"] == 1  # cycle 2's late SYNC: no stall then
     assert report["targets_outside_stalls"]["planner_deadlines"] is False
     assert np.isclose(report["windows"][0][0], 1.040, atol=1e-3)
+
+
+def test_a_loops_holds_are_its_late_releases_merged_where_they_overlap():
+    # 1 ms releases; cycles 3-5 wait for one 4 ms stop (3, 2, 1 ms late), cycle 9 alone 1.5 ms
+    release = np.arange(12, dtype=np.int64) * MS
+    late = np.full(12, 50_000, dtype=np.int64)
+    late[3:6] = [3 * MS, 2 * MS, 1 * MS]
+    late[9] = 1_500_000
+    assert hold_windows(release, late, threshold_ns=900_000) == [(3 * MS, 6 * MS), (9 * MS, 10_500_000)]
+    assert hold_windows(release, late, threshold_ns=5 * MS) == []
+
+
+def test_targets_judged_outside_given_windows_exclude_only_the_cycles_they_hit(tmp_path):
+    # one JC held 8 ms at 500 ms (one overrun): inside a window found elsewhere (a probe) it is excused
+    write(tmp_path, "jc-A1", JC_A1=loop(1000, 5 * MS, late={100: 8 * MS, 101: 3 * MS}))
+    traces = load_traces(tmp_path)
+    strict = judge_outside(traces, [], None, 250 * MS, 40 * MS, 1.0)
+    assert strict["outside"]["jc_overrun_pct"] == pytest.approx(0.1) and strict["jc_cycles_excluded"] == 0
+    assert strict["targets"]["jc_overruns"] is True  # 0.1 % is within the budget
+    excused = judge_outside(traces, [(500 * MS, 508 * MS)], None, 250 * MS, 40 * MS, 1.0)
+    assert excused["outside"]["jc_overrun_pct"] == 0.0
+    assert excused["jc_cycles_excluded"] == 4  # 495..513 ms (widened by 5 ms): releases 495, 500, 505, 510
+    assert excused["outside"]["planner_missed"] is None and excused["targets"]["planner_deadlines"] is None

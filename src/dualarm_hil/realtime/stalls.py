@@ -97,18 +97,24 @@ def _hit(release_ns: Ints, windows: list[tuple[int, int]], margin_ns: int) -> ND
     return hit
 
 
-def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, cycle_ns: int,
-                 compute_ns: int, threshold_ns: int = STALL_LATENESS_NS) -> dict[str, Any]:
-    """``timing.stalls``: the stall windows and the loop targets judged on the cycles outside them."""
-    traces = load_traces(nodes_dir, time_scale)
-    windows = find_stalls(traces, threshold_ns)
+def hold_windows(release_ns: Ints, lateness_ns: Ints, threshold_ns: int) -> list[tuple[int, int]]:
+    """The merged windows ``(release, start)`` in which one loop waited longer than ``threshold_ns`` to run."""
+    late = lateness_ns > threshold_ns
+    spans = sorted(zip(release_ns[late].tolist(), (release_ns + lateness_ns)[late].tolist(), strict=True))
+    merged: list[tuple[int, int]] = []
+    for a, b in spans:
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    return merged
+
+
+def judge_outside(traces: list[Trace], windows: list[tuple[int, int]], planner: dict[str, Any] | None,
+                  cycle_ns: int, compute_ns: int, time_scale: float) -> dict[str, Any]:
+    """The loop targets judged on the JC and planner cycles outside ``windows`` (wall ns since the epoch), each
+    widened by `MARGIN_NS` (or a JC's period, if longer): ``outside``, ``targets`` and the cycles excluded."""
     margin = int(MARGIN_NS * time_scale)
-    lengths = [b - a for a, b in windows]
-    out: dict[str, Any] = {
-        "lateness_threshold_us": threshold_ns / 1e3, "processes": len({t.process for t in traces}),
-        "count": len(windows), "total_ms": sum(lengths) / 1e6, "longest_ms": max(lengths, default=0) / 1e6,
-        "windows": [[round(a / time_scale / 1e9, 4), (b - a) / 1e6] for a, b in windows[:LISTED]],
-    }
     jcs = [t for t in traces if t.name.startswith("JC_")]
     p99, ovr, excluded = [], [], 0
     for t in jcs:
@@ -118,7 +124,7 @@ def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | N
         p99.append(percentile(lat, 99) / 1e3)
         over = int(((t.lateness_ns + t.duration_ns)[keep] > t.period_wall_ns).sum())
         ovr.append(100.0 * over / max(int(keep.sum()), 1))
-    missed, cycles = None, 0
+    missed, cycles, planner_excluded = None, 0, None
     if planner and "jobs" in planner and "job_cycles" in planner:
         starts = np.array(planner["job_cycles"], dtype=np.int64) * cycle_ns
         releases = np.round(np.concatenate([starts, starts + compute_ns]) * time_scale).astype(np.int64)
@@ -128,11 +134,31 @@ def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | N
         missed = sum(1 for job, h in zip(planner["jobs"], hit, strict=True)
                      if not h and missed_deadline(job, time_scale))
         cycles = n
-        out["planner_cycles_excluded"] = int(hit.sum())
-    out["jc_cycles_excluded"] = excluded
-    out["outside"] = {"jc_lateness_p99_us": max(p99, default=None), "jc_overrun_pct": max(ovr, default=None),
-                      "planner_missed": missed}
-    out["targets_outside_stalls"] = loop_targets(
-        {"loops": len(p99), "lateness_p99_us": max(p99, default=None), "overrun_pct": max(ovr, default=None)},
+        planner_excluded = int(hit.sum())
+    outside = {"jc_lateness_p99_us": max(p99, default=None), "jc_overrun_pct": max(ovr, default=None),
+               "planner_missed": missed}
+    targets = loop_targets(
+        {"loops": len(p99), "lateness_p99_us": outside["jc_lateness_p99_us"], "overrun_pct": outside["jc_overrun_pct"]},
         {"cycles": cycles, "missed": missed})
+    return {"outside": outside, "targets": targets, "jc_cycles_excluded": excluded,
+            "planner_cycles_excluded": planner_excluded}
+
+
+def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, cycle_ns: int,
+                 compute_ns: int, threshold_ns: int = STALL_LATENESS_NS) -> dict[str, Any]:
+    """``timing.stalls``: the stall windows and the loop targets judged on the cycles outside them."""
+    traces = load_traces(nodes_dir, time_scale)
+    windows = find_stalls(traces, threshold_ns)
+    lengths = [b - a for a, b in windows]
+    judged = judge_outside(traces, windows, planner, cycle_ns, compute_ns, time_scale)
+    out: dict[str, Any] = {
+        "lateness_threshold_us": threshold_ns / 1e3, "processes": len({t.process for t in traces}),
+        "count": len(windows), "total_ms": sum(lengths) / 1e6, "longest_ms": max(lengths, default=0) / 1e6,
+        "windows": [[round(a / time_scale / 1e9, 4), (b - a) / 1e6] for a, b in windows[:LISTED]],
+    }
+    if judged["planner_cycles_excluded"] is not None:
+        out["planner_cycles_excluded"] = judged["planner_cycles_excluded"]
+    out["jc_cycles_excluded"] = judged["jc_cycles_excluded"]
+    out["outside"] = judged["outside"]
+    out["targets_outside_stalls"] = judged["targets"]
     return out

@@ -4,7 +4,8 @@ Bus options follow python-can's own conventions: the flags of ``python -m can.lo
 ``-c/--channel``, ``-b/--bitrate``, ``--bus-kwargs``), the environment (``CAN_INTERFACE``, ``CAN_CHANNEL``,
 ``CAN_BITRATE``, ``CAN_CONFIG``) and its configuration files, merged by ``can.util.load_config``. When none of
 them names an interface the default is SocketCAN ``vcan0`` if the host has it, else ``udp_multicast`` (which
-needs no kernel support), and :attr:`BusSpec.reason` says which and why in one line.
+needs no kernel support), and :attr:`BusSpec.reason` says which and why in one line. ``udp_multicast`` stays on
+this host (TTL 0) unless a ``hop_limit`` is given.
 
 :class:`BusPort` is what an executor sees: ``send`` and a non-blocking ``poll`` that restamps every received
 frame with bus time, drops the echoes of the process's own frames (``udp_multicast`` loops them back), and
@@ -29,6 +30,10 @@ VCAN = "vcan0"
 #: python-can's IPv4 multicast group for udp_multicast (its IPv6 default needs IPv6 multicast, often absent).
 UDP_GROUP = "239.74.163.2"
 UDP_PORT = 43113
+#: udp_multicast's TTL here: 0 keeps every frame on this host (Linux loops it back to the local sockets, then
+#: drops it), where python-can's 1 also sends each one out of the default route's network interface: on the
+#: 2-vCPU VM that cut the planner's step by about a quarter (docs/realtime.md) and kept our bus off the LAN.
+UDP_HOP_LIMIT = 0
 #: Interfaces whose buses reach other processes (the python-can 'virtual' bus lives inside one process).
 IN_PROCESS_INTERFACES = frozenset({"virtual"})
 #: Interfaces that let several processes hold a handle on one channel at once, as a real-time run needs: every
@@ -131,8 +136,12 @@ def resolve_bus(interface: str | None = None, channel: str | int | None = None, 
     iface = cfg.pop("interface")
     chan = cfg.pop("channel", None)
     rate = cfg.pop("bitrate", None)
-    if iface == "udp_multicast" and chan is None:
-        chan = UDP_GROUP
+    if iface == "udp_multicast":
+        if chan is None:
+            chan = UDP_GROUP
+        if "hop_limit" not in cfg:
+            cfg["hop_limit"] = UDP_HOP_LIMIT
+            reason += "; host-local: hop_limit=0 (--bus-kwargs hop_limit=1 reaches other hosts)"
     if rate is not None:
         try:
             rate = int(rate)
