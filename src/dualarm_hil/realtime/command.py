@@ -134,7 +134,7 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
         else:
             hint = ("single late cycles match the stalls one CPU of a busy or virtual machine has "
                     "(benchmarks/bench_wakeup.py measures them, benchmarks/bench_realtime.py --probe tells them "
-                    "from the schedule's own misses); `--layout grouped` leaves the loops the most margin")
+                    "from the schedule's own misses)")
         console.print(f"loop targets not held: {', '.join(missed)}; {hint} (docs/realtime.md).", markup=False)
     elif targets and all(v is not None for v in targets.values()):
         console.print("loop targets held: JC lateness p99 ≤ 1 ms, JC overruns ≤ 0.1 %, no missed planner deadline")
