@@ -174,7 +174,7 @@ def main() -> None:
     p.add_argument("--time-scale", type=float, default=1.0)
     p.add_argument("--interface", default="udp_multicast")
     p.add_argument("--channel", default=None)
-    p.add_argument("--hop-limit", type=int, default=None, help="udp_multicast TTL (default: the bus's)")
+    p.add_argument("--hop-limit", type=int, default=None, help="udp_multicast TTL (default: the run's, 0: host-local)")
     p.add_argument("--probe", action="store_true",
                    help=f"a sleeper pinned on each CPU at SCHED_FIFO {PROBE_PRIORITY} tells the host's holds apart")
     args = p.parse_args()
