@@ -8,38 +8,24 @@ worst JC loop (lateness p99 and max, overrun share), the plant and the planner, 
 and whether the targets hold: every 200 Hz JC loop p99 lateness <= 1 ms and overruns <= 0.1 %, no missed
 planner deadline. It also prints the machine's load, because the cores are shared (docs/realtime.md).
 
-With --probe a lone sleeper (bench_wakeup.py) runs pinned on each CPU at SCHED_FIFO 98, above every loop of the
-run, for the whole run: whatever holds a probe past 1 ms is the kernel's or the hypervisor's, not the run's
+With --probe (`run --realtime --probe`) a sleeper runs pinned on each CPU at SCHED_FIFO 98, above every loop of
+the run, for the whole run: whatever holds a probe past 1 ms is the kernel's or the hypervisor's, not the run's
 schedule. The targets are then judged again on the cycles outside the probes' holds.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
-from dualarm_hil.planner.node import PlannerConfig
 from dualarm_hil.realtime.command import rt_priority_choice
 from dualarm_hil.realtime.launcher import LAYOUTS, run_realtime
-from dualarm_hil.realtime.stalls import hold_windows, judge_outside, load_traces
-from dualarm_hil.realtime.summary import nodes_of
+from dualarm_hil.realtime.probe import PROBE_PRIORITY
 from dualarm_hil.system.config import RunConfig
-
-PROBE = Path(__file__).with_name("bench_wakeup.py")
-#: The probes' SCHED_FIFO priority: above every loop of a run (base + 3), below the kernel's migration threads.
-PROBE_PRIORITY = 98
-#: A probe cycle later than this is a hold of its CPU.
-PROBE_HOLD_NS = 1_000_000
 
 
 def cpu_seconds_stolen() -> float:
@@ -51,48 +37,6 @@ def cpu_seconds_stolen() -> float:
         return float("nan")
 
 
-def start_probes(out: Path, seconds: float) -> list[tuple[int, Path, subprocess.Popen]]:
-    """One pinned top-priority sleeper per CPU this process may use, each tracing to ``out/probe-cpuN.npz``."""
-    probes = []
-    for cpu in sorted(os.sched_getaffinity(0)):
-        trace = out / f"probe-cpu{cpu}.npz"
-        with open(out / f"probe-cpu{cpu}.log", "wb") as log:
-            proc = subprocess.Popen([sys.executable, str(PROBE), "--cpu", str(cpu), "--rt-priority",
-                                     str(PROBE_PRIORITY), "--seconds", repr(seconds), "--trace", str(trace)],
-                                    stdout=log, stderr=subprocess.STDOUT)
-        probes.append((cpu, trace, proc))
-    return probes
-
-
-def stop_probes(probes: list[tuple[int, Path, subprocess.Popen]]) -> None:
-    for _cpu, _trace, proc in probes:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-    for _cpu, _trace, proc in probes:
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
-def probe_verdict(s: dict, probes: list[tuple[int, Path, subprocess.Popen]]) -> dict:
-    """The probes' holds during the run, and the loop targets judged on the cycles outside them."""
-    timing, out = s["timing"], s["_out"]
-    epoch, scale = timing["epoch_wall_ns"], timing["time_scale"]
-    holds: dict[int, list[tuple[int, int]]] = {}
-    for cpu, trace, _proc in probes:
-        with np.load(trace) as z:
-            release, late = z["release_wall_ns"] - epoch, z["lateness_ns"]
-        during = (release >= 0) & (release <= int(s["sim_time_s"] * 1e9 * scale))
-        holds[cpu] = hold_windows(release[during], late[during], PROBE_HOLD_NS)
-    reports = {f.stem: json.loads(f.read_text()) for f in (out / "nodes").glob("*.json")}
-    cfg = PlannerConfig()
-    windows = sorted(w for ws in holds.values() for w in ws)
-    judged = judge_outside(load_traces(out / "nodes", scale), windows, nodes_of(reports).get("PLANNER"),
-                           cfg.cycle_ns, cfg.compute_ns, scale)
-    return {"holds": holds, **judged}
-
-
 def one_run(args: argparse.Namespace, k: int) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"bench-realtime-{k}-"))
     kwargs = {"interface": args.interface, "channel": args.channel}
@@ -101,19 +45,13 @@ def one_run(args: argparse.Namespace, k: int) -> dict:
         if args.hop_limit is not None:
             kwargs["bus_kwargs"]["hop_limit"] = args.hop_limit
     load0, steal0 = os.getloadavg()[0], cpu_seconds_stolen()
-    probes = start_probes(out, args.t_max * args.time_scale + 600) if args.probe else []
-    try:
-        result = run_realtime(RunConfig(case="dual", t_max_s=args.t_max), out_dir=out, plots=False,
-                              layout=args.layout, rt_priority=args.rt_priority, time_scale=args.time_scale,
-                              say=lambda _line: None, **kwargs)
-    finally:
-        stop_probes(probes)
+    result = run_realtime(RunConfig(case="dual", t_max_s=args.t_max), out_dir=out, plots=False, layout=args.layout,
+                          rt_priority=args.rt_priority, time_scale=args.time_scale, say=lambda _line: None,
+                          probe=args.probe, **kwargs)
     s = result.summary
     s["_load"] = (load0, os.getloadavg()[0])
     s["_steal_s"] = cpu_seconds_stolen() - steal0
     s["_out"] = out
-    if probes:
-        s["_probe"] = probe_verdict(s, probes)
     return s
 
 
@@ -151,13 +89,15 @@ def report(s: dict) -> tuple[bool, bool | None]:
               f"{stalls['outside']['planner_missed']}: targets "
               + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in outside.items()))
     held = all(verdict.values())
-    probe = s.get("_probe")
+    probe = timing.get("host_holds")
     if probe is None:
         return held, None
-    outside, ok = probe["outside"], probe["targets"]
+    if "error" in probe:
+        print(f"  probe holds: not measured ({probe['error']})")
+        return held, False
+    outside, ok = probe["outside"], probe["targets_outside_host_holds"]
     print("  probe holds over 1 ms: " + ", ".join(
-        f"cpu{cpu} {len(w)} (longest {max((b - a for a, b in w), default=0) / 1e6:.1f} ms)"
-        for cpu, w in probe["holds"].items())
+        f"cpu{cpu} {h['count']} (longest {h['longest_ms']:.1f} ms)" for cpu, h in probe["cpus"].items())
         + f"; outside them: JC p99 {outside['jc_lateness_p99_us']:.0f} us, overruns {outside['jc_overrun_pct']:.3f} %, "
           f"planner missed {outside['planner_missed']}: targets "
         + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in ok.items()))
@@ -178,6 +118,8 @@ def main() -> None:
     p.add_argument("--probe", action="store_true",
                    help=f"a sleeper pinned on each CPU at SCHED_FIFO {PROBE_PRIORITY} tells the host's holds apart")
     args = p.parse_args()
+    if args.probe and args.rt_priority is None:
+        p.error("--probe needs SCHED_FIFO loops: its probes must outrank them (drop --rt-priority off)")
     print(f"bench_realtime: layout {args.layout}, rt priority {args.rt_priority or 'off'}, {os.cpu_count()} CPUs, "
           f"interface {args.interface}, time scale {args.time_scale:g}, {time.strftime('%Y-%m-%d %H:%M')}")
     held = held_outside = 0

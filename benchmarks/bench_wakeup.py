@@ -1,25 +1,21 @@
 #!/usr/bin/env python3
 """The platform's floor for real-time loops: one process sleeping to absolute 1 ms deadlines, nothing else to do.
 
-    python benchmarks/bench_wakeup.py [--seconds S] [--period-us P] [--rt-priority N] [--spin-us U]
-                                      [--cpu N] [--trace FILE.npz]
+    python benchmarks/bench_wakeup.py [--seconds S] [--period-us P] [--rt-priority N] [--spin-us U] [--cpu N]
 
 Prints the wake-up lateness (p50, p99, p99.9, max) and the stalls over 1 ms and 5 ms with when they happened, and
 the hypervisor's steal time over the run. What a lone sleeper cannot meet, no layout of the HIL's processes can.
 With --spin-us it sleeps to U µs before each deadline and spins the rest (is the stall in waking up, or in running?).
-With --cpu and --trace it is the probe of `bench_realtime.py --probe`: pinned to one CPU, above every loop of a
-run, it writes each cycle's release (CLOCK_REALTIME ns) and lateness, and stops early on SIGTERM or SIGINT.
+Its loop is the one of the probes `run --realtime --probe` pins on each CPU (dualarm_hil.realtime.probe).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import time
 from pathlib import Path
 
-import numpy as np
-
+from dualarm_hil.realtime.probe import sleep_loop
 from dualarm_hil.realtime.process import StopFlag, tune_for_real_time
 from dualarm_hil.realtime.timing import percentile
 
@@ -39,8 +35,6 @@ def main() -> None:
     ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority (default: SCHED_OTHER)")
     ap.add_argument("--spin-us", type=int, default=0, help="sleep to this long before each deadline, then spin [0]")
     ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: any)")
-    ap.add_argument("--trace", type=Path, default=None,
-                    help="write every cycle's release (CLOCK_REALTIME ns) and lateness (ns) to this .npz")
     args = ap.parse_args()
     if args.cpu is not None:
         try:
@@ -55,25 +49,10 @@ def main() -> None:
     period = args.period_us * 1000
     spin = args.spin_us * 1000
     n = int(args.seconds * 1e9 // period)
-    late = []
     steal0 = steal_s()
-    t0 = time.monotonic_ns() + period
-    to_wall = time.time_ns() - time.monotonic_ns()
-    for k in range(n):
-        if stop():
-            break
-        target = t0 + k * period
-        remaining = target - spin - time.monotonic_ns()
-        if remaining > 0:
-            time.sleep(remaining / 1e9)
-        while time.monotonic_ns() < target:
-            pass
-        late.append(time.monotonic_ns() - target)
+    _t0, late = sleep_loop(period, n, stop, spin)
     steal = steal_s() - steal0
     n = len(late)
-    if args.trace is not None:
-        np.savez(args.trace, release_wall_ns=t0 + to_wall + period * np.arange(n, dtype=np.int64),
-                 lateness_ns=np.array(late, dtype=np.int64), cpu=-1 if args.cpu is None else args.cpu)
     values = sorted(late)
     stalls = [(k * period / 1e9, v / 1e6) for k, v in enumerate(late) if v > 5_000_000]
     policy = f"SCHED_FIFO {args.rt_priority}" if args.rt_priority else "SCHED_OTHER"

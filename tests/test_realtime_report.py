@@ -42,7 +42,7 @@ def test_a_miss_under_normal_scheduling_names_what_the_targets_need():
 
 def test_a_miss_with_no_stall_to_explain_it_points_at_the_measurement_of_the_cpus():
     text = printed(summary(policy="SCHED_FIFO"))
-    assert "benchmarks/bench_wakeup.py" in text and "bench_realtime.py --probe" in text
+    assert "benchmarks/bench_wakeup.py" in text and "--probe tells them" in text
 
 
 def test_all_targets_held_is_said_as_such():

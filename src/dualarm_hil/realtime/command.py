@@ -66,6 +66,10 @@ def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
                    help="run the loops SCHED_FIFO from priority P up (needs root or CAP_SYS_NICE); auto: from "
                         "10 where permitted, else normal scheduling; off: normal scheduling [%(default)s]")
     g.add_argument("--blf", action="store_true", help="also log the bus as bus.blf")
+    g.add_argument("--probe", action="store_true",
+                   help="pin a sleeper on each CPU at SCHED_FIFO 98, above every loop, and judge the loop targets "
+                        "outside the holds it sees, the host's (needs SCHED_FIFO; costs 1000 wake-ups a second "
+                        "per CPU)")
     g.add_argument("--external", default=None, metavar="NODE,...",
                    help="nodes real hardware provides on the bus (planner, sensors, joints such as A1): not "
                         "started; a joint's plant joint then follows its board's JC_TLM (docs/real-hardware.md)")
@@ -122,19 +126,34 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
                       f"waited over {stalls['lateness_threshold_us'] / 1e3:g} ms at once; outside them: JC p99 "
                       f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "
                       f"deadlines missed {outside['planner_missed']}", markup=False)
+    holds = timing.get("host_holds") or {}
+    if holds.get("cpus"):
+        outside = holds["outside"]
+        per_cpu = ", ".join(f"cpu{cpu} {h['count']} (the longest {h['longest_ms']:.1f} ms)"
+                            for cpu, h in holds["cpus"].items())
+        console.print(f"host holds (a probe on each CPU at SCHED_FIFO {holds['priority']}, above every loop, late "
+                      f"over {holds['hold_threshold_us'] / 1e3:g} ms): {per_cpu}; outside them: JC p99 "
+                      f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "
+                      f"deadlines missed {outside['planner_missed']}", markup=False)
+    elif holds.get("error"):
+        console.print(f"host holds: not measured ({holds['error']})", markup=False)
     missed = [label for key, label in labels if targets.get(key) is False]
     if missed:
         sched = timing.get("scheduling") or {}
         outside_ok = stalls.get("count") and all(v is not False for v in stalls["targets_outside_stalls"].values())
+        outside_holds_ok = holds.get("cpus") and all(
+            v is not False for v in holds["targets_outside_host_holds"].values())
         if sched.get("policy") == "SCHED_OTHER":
             hint = ("the loops ran under normal scheduling; the targets need SCHED_FIFO (the default where "
                     "permitted: root or CAP_SYS_NICE)")
+        elif outside_holds_ok:
+            hint = "they hold outside the holds the probes saw: the misses are the host's, not the schedule's"
         elif outside_ok:
             hint = "they hold outside the machine's stalls: the misses are the host's, not the schedule's"
         else:
             hint = ("single late cycles match the stalls one CPU of a busy or virtual machine has "
-                    "(benchmarks/bench_wakeup.py measures them, benchmarks/bench_realtime.py --probe tells them "
-                    "from the schedule's own misses)")
+                    "(benchmarks/bench_wakeup.py measures them; --probe tells them from the schedule's own "
+                    "misses)")
         console.print(f"loop targets not held: {', '.join(missed)}; {hint} (docs/realtime.md).", markup=False)
     elif targets and all(v is not None for v in targets.values()):
         console.print("loop targets held: JC lateness p99 ≤ 1 ms, JC overruns ≤ 0.1 %, no missed planner deadline")
@@ -173,7 +192,7 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
                                   exclude=_external(args.external),
                                   plots=not args.no_plots, progress=lambda t, _tot: bar.update(task, completed=t),
                                   say=lambda line: err.print(line, markup=False, highlight=False),
-                                  listeners=[dash.listener] if dash is not None else [])
+                                  listeners=[dash.listener] if dash is not None else [], probe=args.probe)
     except (BusError, ValueError) as exc:
         raise UserError(str(exc)) from None
     finally:

@@ -35,10 +35,11 @@ from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_json
 from dualarm_hil.realtime.node_main import write_report
+from dualarm_hil.realtime.probe import host_holds_report, start_probes
 from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag, resolve_rt_priority
 from dualarm_hil.realtime.roles import JC_OFFSET_NS, jc_configs_of
 from dualarm_hil.realtime.shm_wires import JOINTS
-from dualarm_hil.realtime.stalls import stall_report
+from dualarm_hil.realtime.stalls import load_traces, stall_report
 from dualarm_hil.realtime.summary import (
     loop_targets,
     nodes_of,
@@ -78,6 +79,19 @@ RT_PRIORITY_BACKGROUND = 0
 #: udp_multicast every frame reaches every process (~10 µs each to receive and drop in Python), and a tick after
 #: the telemetry or command burst would otherwise start 100–300 µs late (docs/realtime.md).
 JC_PREPOLL_US = 300.0
+
+
+def _host_holds(nodes_dir: Path, epoch: int | None, end_wall_ns: int, time_scale: float,
+                planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
+    """``timing.host_holds`` from the probes' traces (an error there must not lose the summary)."""
+    if system is None or epoch is None:
+        return {"error": "the run did not start"}
+    cfg = system.planner.config
+    try:
+        return host_holds_report(nodes_dir, epoch, end_wall_ns, load_traces(nodes_dir, time_scale), planner,
+                                 cfg.cycle_ns, cfg.compute_ns, time_scale)
+    except Exception as exc:  # a trace missing or unreadable
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def _stalls(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
@@ -177,10 +191,15 @@ class _Launch:
         self.run_id = uuid.uuid4().hex[:12]
         self.clock: RunClock | None = None
         self.notes: list[str] = []
+        self.probes: list[subprocess.Popen] = []
+
+    def env(self) -> dict[str, str]:
+        """The environment of every process the run starts: its id, the launcher's pid, single-threaded BLAS."""
+        return {**os.environ, ENV_RUN_ID: self.run_id, ENV_PARENT_PID: str(os.getpid()), "PYTHONUNBUFFERED": "1",
+                **SINGLE_THREADED}
 
     def spawn(self, procs: list[_Proc], ready_w: int) -> None:
-        env = {**os.environ, ENV_RUN_ID: self.run_id, ENV_PARENT_PID: str(os.getpid()), "PYTHONUNBUFFERED": "1",
-               **SINGLE_THREADED}
+        env = self.env()
         for p in procs:
             with open(p.log, "wb") as log:
                 p.popen = subprocess.Popen([*p.argv, "--ready-fd", str(ready_w)], stdin=subprocess.PIPE,
@@ -228,7 +247,8 @@ class _Launch:
         return epoch
 
     def terminate(self) -> None:
-        """SIGTERM every process still running (the JCs first: the fastest to stop), wait, SIGKILL what is left."""
+        """SIGTERM every process still running (the JCs first: the fastest to stop), wait, SIGKILL what is left;
+        then the probes, which write their traces when they stop."""
         for p in sorted(self.procs, key=lambda p: not p.name.startswith("jc")):
             if p.popen is not None and p.popen.poll() is None:
                 try:
@@ -251,6 +271,16 @@ class _Launch:
                 p.killed = True
                 p.popen.wait()
                 self.notes.append(f"{p.name} did not stop within {STOP_GRACE_S:.0f} s and was killed")
+        for probe in self.probes:
+            if probe.poll() is None:
+                probe.send_signal(signal.SIGTERM)
+        for probe in self.probes:
+            try:
+                probe.wait(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                probe.kill()
+                probe.wait()
+                self.notes.append(f"probe pid {probe.pid} did not stop within {STOP_GRACE_S:.0f} s and was killed")
 
 
 def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None = None,
@@ -260,14 +290,17 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
                  blf: bool = False, rt_priority: int | str | None = "auto", plots: bool = True,
                  exclude: Sequence[str] = (), jc_offset_us: float = JC_OFFSET_NS / 1e3,
                  startup_timeout_s: float = 300.0, progress: ProgressFn | None = None,
-                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = ()) -> RealtimeResult:
+                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = (),
+                 probe: bool = False) -> RealtimeResult:
     """Run one capture in real time on a python-can bus; write the run folder; return the summary.
 
     ``bus`` (or ``interface``/``channel``/``bitrate``/``bus_kwargs``/``can_config``, resolved by python-can's
     rules) picks the bus; ``exclude`` names nodes real hardware provides (``planner``, ``sensors``, joints such as
     ``A1``, whose plant joint then follows that board's telemetry). ``rt_priority``: ``"auto"`` runs the loops
     SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
-    scheduling, an int that base priority (refused with the reason if not permitted). The summary has the
+    scheduling, an int that base priority (refused with the reason if not permitted). ``probe`` pins a sleeper
+    above every loop on each CPU (`dualarm_hil.realtime.probe`; needs SCHED_FIFO) and judges the targets outside
+    its holds too (``timing.host_holds``). The summary has the
     lockstep schema plus ``timing``; ``status`` is ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
     """
     from dualarm_hil.system.assembly import build_system
@@ -284,13 +317,17 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
         raise BusError(f"the python-can '{spec.interface}' bus does not leave its process: a real-time run needs "
                        "socketcan, udp_multicast or a real adapter")
     base_priority, scheduling = resolve_rt_priority(rt_priority, max(RT_PRIORITY_OFFSETS.values()))
+    if probe and base_priority is None:
+        raise ValueError("--probe needs the loops on SCHED_FIFO (its probes must outrank them to tell the host's "
+                         f"holds apart), but this run would use normal scheduling: {scheduling}")
     say(spec.describe())
     say(scheduling)
     out = out_dir or default_out_dir(cfg.case)
     out.mkdir(parents=True, exist_ok=True)
     (out / "nodes").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
-    for stale in [*(out / "nodes").glob("*.json"), *(out / "nodes").glob("*.lateness.npz")]:
+    for stale in [*(out / "nodes").glob("*.json"), *(out / "nodes").glob("*.lateness.npz"),
+                  *(out / "nodes").glob("probe-cpu*.npz")]:
         stale.unlink()
     run = _Launch(cfg, spec, out, time_scale, say)
     main_thread = threading.current_thread() is threading.main_thread()
@@ -314,6 +351,9 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
         procs = process_plan(layout, run_dir=out, shm=block.name, spec=spec, time_scale=time_scale,
                              t_max_s=cfg.t_max_s, rt_priority=base_priority, jc_offset_us=jc_offset_us,
                              exclude=exclude)
+        if probe:
+            run.probes = start_probes(out / "nodes", out / "logs", cfg.t_max_s * time_scale + startup_timeout_s
+                                      + 60.0, run.env())
         ready_r, ready_w = os.pipe()
         try:
             run.spawn(procs, ready_w)
@@ -329,6 +369,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     except Exception as exc:  # a failed start (bad bus, a process died, ...): keep what ran
         status, error = "failed", f"{type(exc).__name__}: {exc}"
     finally:
+        ended_wall_ns = time.time_ns()
         run.terminate()
         if logger is not None:
             logger.stop()
@@ -350,6 +391,8 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
               "nodes": loops, "joint_controllers": jcs, "planner_deadlines": deadlines,
               "targets": loop_targets(jcs, deadlines),
               "stalls": _stalls(out / "nodes", time_scale, planner, system),
+              "host_holds": _host_holds(out / "nodes", epoch, ended_wall_ns, time_scale, planner, system)
+              if probe else None,
               "processes": {p.name: {"pid": p.popen.pid if p.popen else None,
                                      "exit_code": p.popen.returncode if p.popen else None, "killed": p.killed,
                                      "status": reports.get(p.name, {}).get("status", "no report"),
