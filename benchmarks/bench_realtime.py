@@ -97,7 +97,8 @@ def report(s: dict) -> tuple[bool, bool | None]:
         return held, False
     outside, ok = probe["outside"], probe["targets_outside_host_holds"]
     print("  probe holds over 1 ms: " + ", ".join(
-        f"cpu{cpu} {h['count']} (longest {h['longest_ms']:.1f} ms)" for cpu, h in probe["cpus"].items())
+        f"cpu{cpu} {h['count']} (longest {h['longest_ms']:.1f} ms, p99 {h['lateness_p99_us']:.0f} us)"
+        for cpu, h in probe["cpus"].items())
         + f"; outside them: JC p99 {outside['jc_lateness_p99_us']:.0f} us, overruns {outside['jc_overrun_pct']:.3f} %, "
           f"planner missed {outside['planner_missed']}: targets "
         + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in ok.items()))

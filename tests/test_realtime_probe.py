@@ -74,6 +74,7 @@ def test_host_holds_are_the_probes_late_cycles_and_the_targets_are_judged_outsid
     rep = host_holds_report(tmp_path, EPOCH, EPOCH + 2_000 * MS, load_traces(tmp_path), None, 250 * MS,
                             40 * MS, 1.0)
     assert rep["cpus"]["0"]["count"] == 0 and rep["cpus"]["0"]["cycles"] == 2000
+    assert rep["cpus"]["0"]["lateness_p99_us"] == 40.0
     assert rep["cpus"]["1"]["count"] == 1 and rep["cpus"]["1"]["longest_ms"] == 8.0  # 0.5 ms late is no hold
     assert rep["cpus"]["1"]["windows"] == [[0.5, 8.0]]
     assert rep["outside"]["jc_overrun_pct"] == 0.0 and rep["jc_cycles_excluded"] == 4
@@ -96,7 +97,8 @@ def test_the_command_line_names_the_host_holds_and_puts_the_misses_on_the_host()
     jc = {"period_ms": 5.0, "cycles": 4515, "lateness_us": {"p50": 50, "p99": 400, "max": 9000}, "overruns": 9,
           "overrun_pct": 0.2}
     holds = {"priority": 98, "hold_threshold_us": 1000.0,
-             "cpus": {"0": {"count": 12, "longest_ms": 8.1}, "1": {"count": 3, "longest_ms": 2.0}},
+             "cpus": {"0": {"count": 12, "longest_ms": 8.1, "lateness_p99_us": 420.0},
+                      "1": {"count": 3, "longest_ms": 2.0, "lateness_p99_us": 150.0}},
              "outside": {"jc_lateness_p99_us": 310, "jc_overrun_pct": 0.0, "planner_missed": 0},
              "targets_outside_host_holds": {"jc_p99": True, "jc_overruns": True, "planner_deadlines": True}}
     summary = {"bus": {"interface": "udp_multicast", "channel": "239.74.163.2", "reason": "default",
@@ -109,5 +111,6 @@ def test_the_command_line_names_the_host_holds_and_puts_the_misses_on_the_host()
     print_timing(summary, console)
     text = console.export_text()
     assert "host holds (a probe on each CPU at SCHED_FIFO 98, above every loop, late over 1 ms): cpu0 12 (the " \
-           "longest 8.1 ms), cpu1 3 (the longest 2.0 ms); outside them: JC p99 310 µs, overruns 0.000 %" in text
+           "longest 8.1 ms, probe p99 420 µs), cpu1 3 (the longest 2.0 ms, probe p99 150 µs); outside them: JC " \
+           "p99 310 µs, overruns 0.000 %" in text
     assert "they hold outside the holds the probes saw: the misses are the host's" in text

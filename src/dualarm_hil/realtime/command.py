@@ -129,8 +129,8 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
     holds = timing.get("host_holds") or {}
     if holds.get("cpus"):
         outside = holds["outside"]
-        per_cpu = ", ".join(f"cpu{cpu} {h['count']} (the longest {h['longest_ms']:.1f} ms)"
-                            for cpu, h in holds["cpus"].items())
+        per_cpu = ", ".join(f"cpu{cpu} {h['count']} (the longest {h['longest_ms']:.1f} ms, probe p99 "
+                            f"{h.get('lateness_p99_us') or 0:.0f} µs)" for cpu, h in holds["cpus"].items())
         console.print(f"host holds (a probe on each CPU at SCHED_FIFO {holds['priority']}, above every loop, late "
                       f"over {holds['hold_threshold_us'] / 1e3:g} ms): {per_cpu}; outside them: JC p99 "
                       f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "

@@ -22,6 +22,7 @@ import numpy as np
 
 from dualarm_hil.realtime.process import StopFlag, die_with_parent, leave_real_time, tune_for_real_time
 from dualarm_hil.realtime.stalls import Trace, hold_windows, judge_outside
+from dualarm_hil.realtime.timing import percentile
 
 #: The probes' SCHED_FIFO priority: above every loop of a run (base + 3), below the kernel's migration threads (99).
 PROBE_PRIORITY = 98
@@ -71,7 +72,10 @@ def start_probes(nodes_dir: Path, logs_dir: Path, seconds: float, env: dict[str,
 def host_holds_report(nodes_dir: Path, epoch_wall_ns: int, end_wall_ns: int, traces: list[Trace],
                       planner: dict[str, Any] | None, cycle_ns: int, compute_ns: int,
                       time_scale: float) -> dict[str, Any]:
-    """``timing.host_holds``: each probe's holds during the run and the loop targets outside all of them."""
+    """``timing.host_holds``: each probe's holds during the run and the loop targets outside all of them.
+
+    Each CPU's lateness p99 is there too: a host that takes a CPU away in slices shorter than `HOLD_NS` (heavy
+    steal) leaves few holds but a high p99, and the loops' misses outside the holds are then the host's too."""
     per_cpu: dict[str, Any] = {}
     windows: list[tuple[int, int]] = []
     for path in sorted(Path(nodes_dir).glob("probe-cpu*.npz")):
@@ -80,8 +84,10 @@ def host_holds_report(nodes_dir: Path, epoch_wall_ns: int, end_wall_ns: int, tra
         during = (release >= 0) & (release <= end_wall_ns - epoch_wall_ns)
         held = hold_windows(release[during], late[during], HOLD_NS)
         lengths = [b - a for a, b in held]
+        lat = np.sort(late[during])
         per_cpu[path.stem.removeprefix("probe-cpu")] = {
-            "cycles": int(during.sum()), "count": len(held), "total_ms": sum(lengths) / 1e6,
+            "cycles": int(during.sum()), "lateness_p99_us": percentile(lat, 99) / 1e3 if len(lat) else None,
+            "count": len(held), "total_ms": sum(lengths) / 1e6,
             "longest_ms": max(lengths, default=0) / 1e6,
             "windows": [[round(a / time_scale / 1e9, 4), (b - a) / 1e6] for a, b in held[:LISTED]]}
         windows += held
