@@ -15,8 +15,7 @@ import argparse
 import os
 from pathlib import Path
 
-from dualarm_hil.realtime.probe import sleep_loop
-from dualarm_hil.realtime.process import StopFlag, tune_for_real_time
+from dualarm_hil.realtime.probe import prepare_loop, sleep_loop
 from dualarm_hil.realtime.timing import percentile
 
 
@@ -36,14 +35,10 @@ def main() -> None:
     ap.add_argument("--spin-us", type=int, default=0, help="sleep to this long before each deadline, then spin [0]")
     ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: any)")
     args = ap.parse_args()
-    if args.cpu is not None:
-        try:
-            os.sched_setaffinity(0, {args.cpu})
-        except (OSError, ValueError) as exc:
-            ap.error(f"--cpu {args.cpu}: {exc}")
-    stop = StopFlag()
-    stop.install()
-    notes = tune_for_real_time(args.rt_priority)
+    try:
+        stop, notes = prepare_loop(args.cpu, args.rt_priority)
+    except ValueError as exc:
+        ap.error(str(exc))
     for note in notes:
         print("note:", note)
     period = args.period_us * 1000

@@ -38,6 +38,14 @@ def test_a_probe_traces_every_cycle_of_its_loop(tmp_path):
     assert abs(release[0] - time.time_ns()) < 60e9  # CLOCK_REALTIME, the run epoch's clock
 
 
+def test_a_probe_on_a_cpu_it_may_not_use_is_refused_naming_the_ones_it_may(tmp_path):
+    cmd = probe_cmd(tmp_path / "p.npz", 1)
+    cmd[cmd.index("--cpu") + 1] = "4096"
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--cpu 4096: not a CPU this process may run on (these are: " in result.stderr
+    assert not (tmp_path / "p.npz").exists()
+
+
 def test_a_probe_stopped_by_sigterm_still_writes_its_trace(tmp_path):
     trace = tmp_path / "probe-cpu0.npz"
     proc = subprocess.Popen(probe_cmd(trace, 600), stdout=subprocess.PIPE, text=True)

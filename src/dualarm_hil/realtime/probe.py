@@ -52,6 +52,21 @@ def sleep_loop(period_ns: int, n: int, stop: StopFlag, spin_ns: int = 0) -> tupl
     return t0, late
 
 
+def prepare_loop(cpu: int | None, priority: int | None) -> tuple[StopFlag, list[str]]:
+    """Pin to ``cpu`` (if given), stop on SIGTERM/SIGINT/SIGHUP, SCHED_FIFO at ``priority`` (if given): the stop
+    flag and notes on what the system refused. A CPU this process may not use raises ValueError naming it."""
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except (OSError, ValueError) as exc:
+            allowed = ", ".join(map(str, sorted(os.sched_getaffinity(0))))
+            raise ValueError(f"--cpu {cpu}: not a CPU this process may run on (these are: {allowed}; "
+                             f"{exc.strerror if isinstance(exc, OSError) else exc})") from None
+    stop = StopFlag()
+    stop.install()
+    return stop, tune_for_real_time(priority)
+
+
 def probe_path(nodes_dir: Path, cpu: int) -> Path:
     """Where the probe of ``cpu`` writes its trace in a run folder."""
     return Path(nodes_dir) / f"probe-cpu{cpu}.npz"
@@ -109,12 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     die_with_parent()
     try:
-        os.sched_setaffinity(0, {args.cpu})
-    except (OSError, ValueError) as exc:
-        ap.error(f"--cpu {args.cpu}: {exc}")
-    stop = StopFlag()
-    stop.install()
-    for note in tune_for_real_time(args.priority):
+        stop, notes = prepare_loop(args.cpu, args.priority)
+    except ValueError as exc:
+        ap.error(str(exc))
+    for note in notes:
         print("probe:", note, flush=True)
     policy = "normal scheduling" if args.priority is None else f"SCHED_FIFO {args.priority}"
     print(f"probe: cpu {args.cpu}, {policy}, {PERIOD_NS // 1000} µs period, tracing to {args.trace}", flush=True)
