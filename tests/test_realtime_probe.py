@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -24,7 +25,8 @@ EPOCH = 1_800_000_000_000_000_000
 
 
 def probe_cmd(trace, seconds):
-    return [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", "0", "--seconds", str(seconds),
+    cpu = min(os.sched_getaffinity(0))  # a CPU this machine lets us use
+    return [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", str(cpu), "--seconds", str(seconds),
             "--trace", str(trace)]
 
 
