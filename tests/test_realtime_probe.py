@@ -124,3 +124,7 @@ def test_the_command_line_names_the_host_holds_and_puts_the_misses_on_the_host()
            "longest 8.1 ms, probe p99 420 µs), cpu1 3 (the longest 2.0 ms, probe p99 150 µs); outside them: JC " \
            "p99 310 µs, overruns 0.000 %" in text
     assert "they hold outside the holds the probes saw: the misses are the host's" in text
+    holds["targets_outside_host_holds"]["jc_overruns"] = False
+    console = Console(record=True, width=250)
+    print_timing(summary, console)
+    assert "they are missed outside the probes' holds too" in console.export_text()

@@ -148,6 +148,9 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
                     "permitted: root or CAP_SYS_NICE)")
         elif outside_holds_ok:
             hint = "they hold outside the holds the probes saw: the misses are the host's, not the schedule's"
+        elif holds.get("cpus"):
+            hint = ("they are missed outside the probes' holds too: the schedule's own misses, or the CPUs coming "
+                    "back in slices shorter than a hold (a probe p99 well above its usual ~0.2 ms says so)")
         elif outside_ok:
             hint = "they hold outside the machine's stalls: the misses are the host's, not the schedule's"
         else:

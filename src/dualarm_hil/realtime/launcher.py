@@ -319,7 +319,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     base_priority, scheduling = resolve_rt_priority(rt_priority, max(RT_PRIORITY_OFFSETS.values()))
     if probe and base_priority is None:
         raise ValueError("--probe needs the loops on SCHED_FIFO (its probes must outrank them to tell the host's "
-                         f"holds apart), but this run would use normal scheduling: {scheduling}")
+                         f"holds apart), but this run would use {scheduling.removeprefix('scheduling: ')}")
     say(spec.describe())
     say(scheduling)
     out = out_dir or default_out_dir(cfg.case)
