@@ -73,14 +73,21 @@ def probe_path(nodes_dir: Path, cpu: int) -> Path:
 
 
 def start_probes(nodes_dir: Path, logs_dir: Path, seconds: float, env: dict[str, str]) -> list[subprocess.Popen]:
-    """One probe per CPU this process may run on, each pinned there at `PROBE_PRIORITY`."""
-    procs = []
-    for cpu in sorted(os.sched_getaffinity(0)):
-        with open(Path(logs_dir) / f"probe-cpu{cpu}.log", "wb") as log:
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", str(cpu), "--priority",
-                 str(PROBE_PRIORITY), "--seconds", repr(seconds), "--trace", str(probe_path(nodes_dir, cpu))],
-                stdout=log, stderr=subprocess.STDOUT, env=env))
+    """One probe per CPU this process may run on, each pinned there at `PROBE_PRIORITY` (none is left running
+    when one fails to start)."""
+    procs: list[subprocess.Popen] = []
+    try:
+        for cpu in sorted(os.sched_getaffinity(0)):
+            with open(Path(logs_dir) / f"probe-cpu{cpu}.log", "wb") as log:
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", str(cpu), "--priority",
+                     str(PROBE_PRIORITY), "--seconds", repr(seconds), "--trace", str(probe_path(nodes_dir, cpu))],
+                    stdout=log, stderr=subprocess.STDOUT, env=env))
+    except BaseException:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
+        raise
     return procs
 
 
