@@ -128,3 +128,29 @@ def test_the_command_line_names_the_host_holds_and_puts_the_misses_on_the_host()
     console = Console(record=True, width=250)
     print_timing(summary, console)
     assert "they are missed outside the probes' holds too" in console.export_text()
+
+
+def test_a_probe_that_fails_to_start_leaves_none_of_the_others_running(tmp_path, monkeypatch):
+    import dualarm_hil.realtime.probe as probe
+
+    started = []
+
+    class FakeProbe:
+        def __init__(self, argv, **_kw):
+            if started:
+                raise OSError("no more processes")
+            self.argv, self.killed, self.waited = argv, False, False
+            started.append(self)
+
+        def kill(self):
+            self.killed = True
+
+        def wait(self):
+            self.waited = True
+
+    monkeypatch.setattr(probe.os, "sched_getaffinity", lambda _pid: {0, 1})
+    monkeypatch.setattr(probe.subprocess, "Popen", FakeProbe)
+    with pytest.raises(OSError, match="no more processes"):
+        probe.start_probes(tmp_path, tmp_path, 10.0, {})
+    assert len(started) == 1 and started[0].killed and started[0].waited
+    assert started[0].argv[started[0].argv.index("--priority") + 1] == str(probe.PROBE_PRIORITY)
