@@ -54,7 +54,7 @@ def test_targets_outside_the_stalls_leave_out_the_cycles_it_hit_and_keep_the_oth
     jc_late = {2000 + k: (40 - 5 * k) * MS for k in range(8)}  # the JC's releases inside the stall overrun
     write(tmp_path, "plant", plant=plant)
     write(tmp_path, "jc-A1", JC_A1=loop(n, 5 * MS, late={**jc_late, 100: 900_000}))
-    report = stall_report(tmp_path, 1.0, None, 250 * MS, 40 * MS)
+    report = stall_report(load_traces(tmp_path), 1.0, None, 250 * MS, 40 * MS)
     assert report["count"] == 1 and report["longest_ms"] == pytest.approx(40, abs=5)
     assert 0 < report["jc_cycles_excluded"] <= 12
     assert report["outside"]["jc_overrun_pct"] == 0.0
@@ -63,7 +63,7 @@ def test_targets_outside_the_stalls_leave_out_the_cycles_it_hit_and_keep_the_oth
 
     own = {3000 + 10 * k: 6 * MS for k in range(6)}  # six misses of its own, later, with no stall: 0.15 %
     write(tmp_path, "jc-A2", JC_A2=loop(n, 5 * MS, late={**jc_late, **own}))
-    report = stall_report(tmp_path, 1.0, None, 250 * MS, 40 * MS)
+    report = stall_report(load_traces(tmp_path), 1.0, None, 250 * MS, 40 * MS)
     assert report["outside"]["jc_overrun_pct"] == pytest.approx(600 / (n - 10), rel=0.05)
     assert report["targets_outside_stalls"]["jc_overruns"] is False
 
@@ -73,7 +73,7 @@ def test_planner_deadlines_missed_in_a_stall_are_left_out_and_the_others_counted
     write(tmp_path, "planner", PLANNER=loop(2000, MS, late={1040 + k: (30 - k) * MS for k in range(30)}))
     ok, late_cmd = [100_000, 2 * MS, 1_900_000], [100_000, 31 * MS, 30 * MS]
     planner = {"jobs": [ok, ok, [3 * MS, 2 * MS, 1_900_000], ok, late_cmd, ok], "job_cycles": [0, 1, 2, 3, 4, 5]}
-    report = stall_report(tmp_path, 1.0, planner, 250 * MS, 40 * MS)
+    report = stall_report(load_traces(tmp_path), 1.0, planner, 250 * MS, 40 * MS)
     assert report["planner_cycles_excluded"] == 1
     assert report["outside"]["planner_missed"] == 1  # cycle 2's late SYNC: no stall then
     assert report["targets_outside_stalls"]["planner_deadlines"] is False

@@ -81,28 +81,33 @@ RT_PRIORITY_BACKGROUND = 0
 JC_PREPOLL_US = 300.0
 
 
-def _host_holds(nodes_dir: Path, epoch: int | None, end_wall_ns: int, time_scale: float,
-                planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
-    """``timing.host_holds`` from the probes' traces (an error there must not lose the summary)."""
-    if system is None or epoch is None:
-        return {"error": "the run did not start"}
-    cfg = system.planner.config
-    try:
-        return host_holds_report(nodes_dir, epoch, end_wall_ns, load_traces(nodes_dir, time_scale), planner,
-                                 cfg.cycle_ns, cfg.compute_ns, time_scale)
-    except Exception as exc:  # a trace missing or unreadable
-        return {"error": f"{type(exc).__name__}: {exc}"}
-
-
-def _stalls(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any) -> dict[str, Any]:
-    """``timing.stalls`` from the processes' lateness traces (an error there must not lose the summary)."""
+def _trace_reports(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any, probed: bool,
+                   epoch: int | None, end_wall_ns: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``timing.stalls`` and, for a probed run, ``timing.host_holds``, from one reading of the lateness traces (an
+    error there must not lose the summary)."""
+    not_started = {"error": "the run did not start"}
     if system is None:
-        return {"count": None, "error": "the run did not start"}
+        return {"count": None, **not_started}, not_started if probed else None
     cfg = system.planner.config
     try:
-        return stall_report(nodes_dir, time_scale, planner, cfg.cycle_ns, cfg.compute_ns)
-    except Exception as exc:  # a trace missing or unreadable
-        return {"count": None, "error": f"{type(exc).__name__}: {exc}"}
+        traces = load_traces(nodes_dir, time_scale)
+    except Exception as exc:  # a trace unreadable
+        why = {"error": f"{type(exc).__name__}: {exc}"}
+        return {"count": None, **why}, why if probed else None
+    try:
+        stalls = stall_report(traces, time_scale, planner, cfg.cycle_ns, cfg.compute_ns)
+    except Exception as exc:
+        stalls = {"count": None, "error": f"{type(exc).__name__}: {exc}"}
+    if not probed:
+        return stalls, None
+    if epoch is None:
+        return stalls, not_started
+    try:
+        holds = host_holds_report(nodes_dir, epoch, end_wall_ns, traces, planner, cfg.cycle_ns, cfg.compute_ns,
+                                  time_scale)
+    except Exception as exc:  # a probe trace unreadable
+        holds = {"error": f"{type(exc).__name__}: {exc}"}
+    return stalls, holds
 
 
 @dataclass
@@ -383,6 +388,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     table = _table(reports, system.plant if system is not None else None)
     loops, planner = timing_of(reports), nodes_of(reports).get("PLANNER")
     jcs, deadlines = worst(loops, "JC_"), planner_deadlines(planner, time_scale)
+    stalls, host_holds = _trace_reports(out / "nodes", time_scale, planner, system, probe, epoch, ended_wall_ns)
     timing = {"executor": "realtime", "time_scale": time_scale, "layout": layout, "run_id": run.run_id,
               "scheduling": {"policy": "SCHED_OTHER" if base_priority is None else "SCHED_FIFO",
                              "rt_priority": base_priority, "reason": scheduling},
@@ -390,9 +396,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
               "epoch_wall_ns": epoch, "startup_s": None if started_at is None else started_at - wall0,
               "nodes": loops, "joint_controllers": jcs, "planner_deadlines": deadlines,
               "targets": loop_targets(jcs, deadlines),
-              "stalls": _stalls(out / "nodes", time_scale, planner, system),
-              "host_holds": _host_holds(out / "nodes", epoch, ended_wall_ns, time_scale, planner, system)
-              if probe else None,
+              "stalls": stalls, "host_holds": host_holds,
               "processes": {p.name: {"pid": p.popen.pid if p.popen else None,
                                      "exit_code": p.popen.returncode if p.popen else None, "killed": p.killed,
                                      "status": reports.get(p.name, {}).get("status", "no report"),

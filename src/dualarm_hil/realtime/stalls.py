@@ -144,10 +144,10 @@ def judge_outside(traces: list[Trace], windows: list[tuple[int, int]], planner: 
             "planner_cycles_excluded": planner_excluded}
 
 
-def stall_report(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, cycle_ns: int,
+def stall_report(traces: list[Trace], time_scale: float, planner: dict[str, Any] | None, cycle_ns: int,
                  compute_ns: int, threshold_ns: int = STALL_LATENESS_NS) -> dict[str, Any]:
-    """``timing.stalls``: the stall windows and the loop targets judged on the cycles outside them."""
-    traces = load_traces(nodes_dir, time_scale)
+    """``timing.stalls``: the stall windows of ``traces`` (`load_traces`) and the loop targets judged on the
+    cycles outside them."""
     windows = find_stalls(traces, threshold_ns)
     lengths = [b - a for a, b in windows]
     judged = judge_outside(traces, windows, planner, cycle_ns, compute_ns, time_scale)
