@@ -35,6 +35,18 @@ MAX_SLEEP_NS = 20_000_000
 PREPOLL_MIN_GAP_NS = 200_000
 
 
+def sleep_until(target_mono_ns: int, should_stop: Callable[[], bool]) -> bool:
+    """Sleep to an absolute CLOCK_MONOTONIC instant; True when asked to stop meanwhile."""
+    mono = time.monotonic_ns
+    while True:
+        if should_stop():
+            return True
+        remaining = target_mono_ns - mono()
+        if remaining <= 0:
+            return False
+        time.sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
+
+
 @dataclass(eq=False)
 class _Slot:
     component: Any
@@ -171,12 +183,12 @@ class RealtimeExecutor:
             if before_wait is not None:
                 before_wait(release)
             if self.prepoll_ns and port is not None and target - mono() > self.prepoll_ns + PREPOLL_MIN_GAP_NS:
-                if self._sleep_until(target - self.prepoll_ns, should_stop):
+                if sleep_until(target - self.prepoll_ns, should_stop):
                     stopped = True
                     break
                 self._take_in(port)
                 self.prepolls += 1
-            if self._sleep_until(target, should_stop):
+            if sleep_until(target, should_stop):
                 stopped = True
                 break
             due = []
@@ -206,18 +218,6 @@ class RealtimeExecutor:
                 cycles += 1
                 heapq.heappush(heap, (slot.first_ns + slot.k * slot.period_ns, slot.priority, entry[2], slot))
         return RealtimeStats(self.now_ns, cycles, self.frames_sent, stopped)
-
-    @staticmethod
-    def _sleep_until(target_mono_ns: int, should_stop: Callable[[], bool]) -> bool:
-        """Sleep to an absolute CLOCK_MONOTONIC instant; True when asked to stop meanwhile."""
-        mono = time.monotonic_ns
-        while True:
-            if should_stop():
-                return True
-            remaining = target_mono_ns - mono()
-            if remaining <= 0:
-                return False
-            time.sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
 
     def _send(self, slot: _Slot, t_ns: int, out: Any) -> None:
         if not isinstance(out, list):

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from dualarm_hil.executors.realtime import sleep_until
 from dualarm_hil.realtime.process import StopFlag, die_with_parent, leave_real_time, tune_for_real_time
 from dualarm_hil.realtime.stalls import Trace, hold_windows, judge_outside
 from dualarm_hil.realtime.timing import percentile
@@ -34,18 +35,15 @@ LISTED = 10
 
 
 def sleep_loop(period_ns: int, n: int, stop: StopFlag, spin_ns: int = 0) -> tuple[int, list[int]]:
-    """Sleep to ``n`` absolute deadlines ``period_ns`` apart (spinning the last ``spin_ns``), until ``stop()``;
-    the first deadline (CLOCK_MONOTONIC ns) and every cycle's lateness (ns)."""
+    """Sleep to ``n`` absolute deadlines ``period_ns`` apart as the executor's loops do (spinning the last
+    ``spin_ns``), until ``stop()``; the first deadline (CLOCK_MONOTONIC ns) and every cycle's lateness (ns)."""
     late: list[int] = []
     mono = time.monotonic_ns
     t0 = mono() + period_ns
     for k in range(n):
-        if stop():
-            break
         target = t0 + k * period_ns
-        remaining = target - spin_ns - mono()
-        if remaining > 0:
-            time.sleep(remaining / 1e9)
+        if sleep_until(target - spin_ns, stop):
+            break
         while mono() < target:
             pass
         late.append(mono() - target)
