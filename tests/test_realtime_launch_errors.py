@@ -41,3 +41,31 @@ def test_a_process_that_cannot_open_a_one_handle_adapter_is_named_with_the_way_o
 def test_socketcan_which_shares_a_channel_gets_no_handle_hint(tmp_path):
     why = failing_start(tmp_path, "socketcan")
     assert "cannot open socketcan 0" in why and "handle" not in why
+
+
+IGNORE_TERM = ("import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('up', flush=True); "
+               "time.sleep(60)")
+
+
+def test_terminate_stops_the_nodes_and_the_probes_and_kills_what_ignores_sigterm(tmp_path, monkeypatch):
+    import subprocess
+
+    import dualarm_hil.realtime.launcher as launcher
+
+    monkeypatch.setattr(launcher, "STOP_GRACE_S", 1.0)
+    run = _Launch(cfg=None, spec=BusSpec("socketcan", "vcan0"), out=tmp_path, time_scale=1.0, say=lambda _l: None)
+    stubborn = _Proc("jc-A1", [], tmp_path / "a.json", tmp_path / "a.log")
+    stubborn.popen = subprocess.Popen([sys.executable, "-c", IGNORE_TERM], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, text=True)
+    polite = _Proc("plant", [], tmp_path / "p.json", tmp_path / "p.log")
+    polite.popen = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], stdin=subprocess.PIPE)
+    probe = subprocess.Popen([sys.executable, "-c", IGNORE_TERM], stdout=subprocess.PIPE, text=True)
+    for p in (stubborn.popen, probe):
+        assert p.stdout is not None and p.stdout.readline() == "up\n"  # SIGTERM is ignored from here on
+    run.procs, run.probes = [stubborn, polite], [probe]
+    run.terminate()
+    assert stubborn.popen.returncode == -9 and stubborn.killed
+    assert polite.popen.returncode == -15 and not polite.killed
+    assert probe.returncode == -9
+    assert run.notes == ["jc-A1 did not stop within 1 s and was killed",
+                         f"probe pid {probe.pid} did not stop within 1 s and was killed"]

@@ -252,40 +252,33 @@ class _Launch:
         return epoch
 
     def terminate(self) -> None:
-        """SIGTERM every process still running (the JCs first: the fastest to stop), wait, SIGKILL what is left;
-        then the probes, which write their traces when they stop."""
-        for p in sorted(self.procs, key=lambda p: not p.name.startswith("jc")):
-            if p.popen is not None and p.popen.poll() is None:
+        """SIGTERM every process still running (the JCs first: the fastest to stop) and the probes (which write
+        their traces when they stop), wait, SIGKILL what is left."""
+        running = [(p.name, p.popen) for p in sorted(self.procs, key=lambda p: not p.name.startswith("jc"))
+                   if p.popen is not None] + [(f"probe pid {probe.pid}", probe) for probe in self.probes]
+        for _name, popen in running:
+            if popen.poll() is None:
                 try:
-                    p.popen.send_signal(signal.SIGTERM)
+                    popen.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
                     pass
-            if p.popen is not None and p.popen.stdin is not None and not p.popen.stdin.closed:
+            if popen.stdin is not None and not popen.stdin.closed:
                 try:
-                    p.popen.stdin.close()
+                    popen.stdin.close()
                 except OSError:
                     pass
         deadline = time.monotonic() + STOP_GRACE_S
+        killed: set[str] = set()
+        for name, popen in running:
+            try:
+                popen.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                popen.kill()
+                popen.wait()
+                killed.add(name)
+                self.notes.append(f"{name} did not stop within {STOP_GRACE_S:.0f} s and was killed")
         for p in self.procs:
-            if p.popen is None:
-                continue
-            try:
-                p.popen.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                p.popen.kill()
-                p.killed = True
-                p.popen.wait()
-                self.notes.append(f"{p.name} did not stop within {STOP_GRACE_S:.0f} s and was killed")
-        for probe in self.probes:
-            if probe.poll() is None:
-                probe.send_signal(signal.SIGTERM)
-        for probe in self.probes:
-            try:
-                probe.wait(timeout=STOP_GRACE_S)
-            except subprocess.TimeoutExpired:
-                probe.kill()
-                probe.wait()
-                self.notes.append(f"probe pid {probe.pid} did not stop within {STOP_GRACE_S:.0f} s and was killed")
+            p.killed = p.killed or p.name in killed
 
 
 def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None = None,
