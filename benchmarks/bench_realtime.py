@@ -55,6 +55,13 @@ def one_run(args: argparse.Namespace, k: int) -> dict:
     return s
 
 
+def outside_them(outside: dict, targets: dict) -> str:
+    """The targets judged on the cycles outside some windows (the stalls, or the probes' holds)."""
+    return (f"outside them: JC p99 {outside['jc_lateness_p99_us']:.0f} us, overruns {outside['jc_overrun_pct']:.3f} %, "
+            f"planner missed {outside['planner_missed']}: targets "
+            + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in targets.items()))
+
+
 def report(s: dict) -> tuple[bool, bool | None]:
     timing = s["timing"]
     jcs = {n: t for n, t in timing["nodes"].items() if n.startswith("JC_")}
@@ -82,12 +89,8 @@ def report(s: dict) -> tuple[bool, bool | None]:
     print("  targets: " + ", ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in verdict.items()))
     stalls = timing.get("stalls") or {}
     if stalls.get("count") is not None:
-        outside = stalls["targets_outside_stalls"]
         print(f"  machine stalls: {stalls['count']} ({stalls['total_ms']:.1f} ms in all, longest "
-              f"{stalls['longest_ms']:.1f} ms); outside them: JC p99 {stalls['outside']['jc_lateness_p99_us']:.0f} us, "
-              f"overruns {stalls['outside']['jc_overrun_pct']:.3f} %, planner missed "
-              f"{stalls['outside']['planner_missed']}: targets "
-              + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in outside.items()))
+              f"{stalls['longest_ms']:.1f} ms); " + outside_them(stalls["outside"], stalls["targets_outside_stalls"]))
     held = all(verdict.values())
     probe = timing.get("host_holds")
     if probe is None:
@@ -95,13 +98,10 @@ def report(s: dict) -> tuple[bool, bool | None]:
     if "error" in probe:
         print(f"  probe holds: not measured ({probe['error']})")
         return held, False
-    outside, ok = probe["outside"], probe["targets_outside_host_holds"]
+    ok = probe["targets_outside_host_holds"]
     print("  probe holds over 1 ms: " + ", ".join(
         f"cpu{cpu} {h['count']} (longest {h['longest_ms']:.1f} ms, p99 {h['lateness_p99_us']:.0f} us)"
-        for cpu, h in probe["cpus"].items())
-        + f"; outside them: JC p99 {outside['jc_lateness_p99_us']:.0f} us, overruns {outside['jc_overrun_pct']:.3f} %, "
-          f"planner missed {outside['planner_missed']}: targets "
-        + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in ok.items()))
+        for cpu, h in probe["cpus"].items()) + "; " + outside_them(probe["outside"], ok))
     return held, all(v is not False for v in ok.values())
 
 

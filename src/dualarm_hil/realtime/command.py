@@ -85,6 +85,12 @@ def _external(text: str | None) -> tuple[str, ...]:
                  for t in text.split(",") if t.strip())
 
 
+def _outside_them(outside: dict[str, Any]) -> str:
+    """The loop figures on the cycles outside some windows (the machine's stalls, or the probes' holds)."""
+    return (f"outside them: JC p99 {outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, "
+            f"planner deadlines missed {outside['planner_missed']}")
+
+
 def print_timing(summary: dict[str, Any], console: Any) -> None:
     """The per-node loop timing of a real-time run as a table."""
     from rich.table import Table
@@ -123,18 +129,16 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
         outside = stalls["outside"]
         console.print(f"machine stalls: {stalls['count']} windows ({stalls['total_ms']:.0f} ms in all, the longest "
                       f"{stalls['longest_ms']:.0f} ms, the first at {first:.2f} s bus time) in which every process "
-                      f"waited over {stalls['lateness_threshold_us'] / 1e3:g} ms at once; outside them: JC p99 "
-                      f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "
-                      f"deadlines missed {outside['planner_missed']}", markup=False)
+                      f"waited over {stalls['lateness_threshold_us'] / 1e3:g} ms at once; {_outside_them(outside)}",
+                      markup=False)
     holds = timing.get("host_holds") or {}
     if holds.get("cpus"):
         outside = holds["outside"]
         per_cpu = ", ".join(f"cpu{cpu} {h['count']} (the longest {h['longest_ms']:.1f} ms, probe p99 "
                             f"{h.get('lateness_p99_us') or 0:.0f} µs)" for cpu, h in holds["cpus"].items())
         console.print(f"host holds (a probe on each CPU at SCHED_FIFO {holds['priority']}, above every loop, late "
-                      f"over {holds['hold_threshold_us'] / 1e3:g} ms): {per_cpu}; outside them: JC p99 "
-                      f"{outside['jc_lateness_p99_us']:.0f} µs, overruns {outside['jc_overrun_pct']:.3f} %, planner "
-                      f"deadlines missed {outside['planner_missed']}", markup=False)
+                      f"over {holds['hold_threshold_us'] / 1e3:g} ms): {per_cpu}; {_outside_them(outside)}",
+                      markup=False)
     elif holds.get("error"):
         console.print(f"host holds: not measured ({holds['error']})", markup=False)
     missed = [label for key, label in labels if targets.get(key) is False]
