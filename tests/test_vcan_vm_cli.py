@@ -74,7 +74,14 @@ def fake_host(tmp_path: Path) -> dict[str, str]:
     (kernel / "modules.order").write_text("\n")
     (kernel / "release").write_text("0.0-fake\n")
     (cache / "current-kernel").write_text("fake-kernel\n")
-    return {**os.environ, "VCAN_VM_QEMU": str(qemu), "VCAN_VM_BUSYBOX": str(busybox),
+    # a candump on PATH, so that the tool finds can-utils "installed" and never runs apt-get on the real host
+    # (on a machine without can-utils it did, and its "installing" line reached stderr)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "candump").write_text("#!/bin/sh\nexit 0\n")
+    (bin_dir / "candump").chmod(0o755)
+    return {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}",
+            "VCAN_VM_QEMU": str(qemu), "VCAN_VM_BUSYBOX": str(busybox),
             "VCAN_VM_CACHE": str(cache), "FAKE_QEMU_PIDFILE": str(tmp_path / "qemu.pid")}
 
 
