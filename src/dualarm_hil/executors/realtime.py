@@ -17,7 +17,6 @@ wall-clock instant, so a run is not reproducible bit for bit.
 from __future__ import annotations
 
 import heapq
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,7 +24,7 @@ from typing import Any
 import can
 
 from dualarm_hil.executors.component import ComponentError
-from dualarm_hil.realtime.clock import RunClock
+from dualarm_hil.realtime.clock import SYSTEM_TIME, RunClock, Timebase
 from dualarm_hil.realtime.timing import LoopTiming
 from dualarm_hil.realtime.transport import BusPort
 
@@ -35,16 +34,16 @@ MAX_SLEEP_NS = 20_000_000
 PREPOLL_MIN_GAP_NS = 200_000
 
 
-def sleep_until(target_mono_ns: int, should_stop: Callable[[], bool]) -> bool:
+def sleep_until(target_mono_ns: int, should_stop: Callable[[], bool], timebase: Timebase = SYSTEM_TIME) -> bool:
     """Sleep to an absolute CLOCK_MONOTONIC instant; True when asked to stop meanwhile."""
-    mono = time.monotonic_ns
+    mono, sleep = timebase.monotonic_ns, timebase.sleep
     while True:
         if should_stop():
             return True
         remaining = target_mono_ns - mono()
         if remaining <= 0:
             return False
-        time.sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
+        sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
 
 
 @dataclass(eq=False)
@@ -169,11 +168,12 @@ class RealtimeExecutor:
         ``before_wait(release)`` is called with each release before the executor sleeps towards it (e.g. to set
         the scheduling priority the release's steps need: it must hold from the wake-up on)."""
         clock, port = self.clock, self.port
+        timebase = clock.timebase
         heap = [(s.first_ns + s.k * s.period_ns, s.priority, i, s) for i, s in enumerate(self._slots)]
         heapq.heapify(heap)
         cycles = 0
         stopped = False
-        mono = time.monotonic_ns
+        mono = timebase.monotonic_ns
         while heap:
             release, _, _, first = heap[0]
             if until_ns is not None and release - first.offset_ns > until_ns:
@@ -183,12 +183,12 @@ class RealtimeExecutor:
             if before_wait is not None:
                 before_wait(release)
             if self.prepoll_ns and port is not None and target - mono() > self.prepoll_ns + PREPOLL_MIN_GAP_NS:
-                if sleep_until(target - self.prepoll_ns, should_stop):
+                if sleep_until(target - self.prepoll_ns, should_stop, timebase):
                     stopped = True
                     break
                 self._take_in(port)
                 self.prepolls += 1
-            if sleep_until(target, should_stop):
+            if sleep_until(target, should_stop, timebase):
                 stopped = True
                 break
             due = []

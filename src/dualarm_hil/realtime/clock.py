@@ -4,21 +4,46 @@ Every process of a run is handed the same epoch as a CLOCK_REALTIME instant (so 
 with synchronised clocks can share it) and converts it once to its own CLOCK_MONOTONIC, which then drives every
 deadline. With a time scale F, one nanosecond of bus time lasts F nanoseconds of wall time: all clocks of the
 run are slowed by the same factor, for machines that cannot keep real time.
+
+The OS clocks are reached through a :class:`Timebase` (``SYSTEM_TIME`` in every run), so that a test can hand the
+clock and the real-time executor a manual one and check their timing rules without racing the machine's load.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from typing import Protocol
 
 
-def wall_minus_monotonic_ns(samples: int = 5) -> int:
+class Timebase(Protocol):
+    """The OS clocks a run reads and sleeps on: CLOCK_MONOTONIC and CLOCK_REALTIME in ns, and a sleep."""
+
+    def monotonic_ns(self) -> int: ...
+
+    def time_ns(self) -> int: ...
+
+    def sleep(self, seconds: float) -> None: ...
+
+
+class SystemTime:
+    """The machine's own clocks (`time.monotonic_ns`, `time.time_ns`, `time.sleep`)."""
+
+    monotonic_ns = staticmethod(time.monotonic_ns)
+    time_ns = staticmethod(time.time_ns)
+    sleep = staticmethod(time.sleep)
+
+
+SYSTEM_TIME: Timebase = SystemTime()
+
+
+def wall_minus_monotonic_ns(samples: int = 5, timebase: Timebase = SYSTEM_TIME) -> int:
     """CLOCK_REALTIME − CLOCK_MONOTONIC in ns, from the tightest of a few back-to-back readings."""
     best: tuple[int, int] | None = None
     for _ in range(samples):
-        m0 = time.monotonic_ns()
-        w = time.time_ns()
-        m1 = time.monotonic_ns()
+        m0 = timebase.monotonic_ns()
+        w = timebase.time_ns()
+        m1 = timebase.monotonic_ns()
         if best is None or m1 - m0 < best[0]:
             best = (m1 - m0, w - (m0 + m1) // 2)
     assert best is not None
@@ -35,12 +60,14 @@ def check_time_scale(time_scale: float) -> float:
 class RunClock:
     """Bus time of one run in this process: ``bus_ns = (monotonic − epoch) / time_scale``."""
 
-    def __init__(self, epoch_wall_ns: int, time_scale: float = 1.0) -> None:
+    def __init__(self, epoch_wall_ns: int, time_scale: float = 1.0, *, timebase: Timebase = SYSTEM_TIME) -> None:
         if not isinstance(epoch_wall_ns, int) or epoch_wall_ns <= 0:
             raise ValueError(f"epoch must be a positive CLOCK_REALTIME instant in ns, got {epoch_wall_ns!r}")
         self.epoch_wall_ns = epoch_wall_ns
         self.time_scale = check_time_scale(time_scale)
-        self._offset_ns = wall_minus_monotonic_ns()
+        #: The OS clocks this run reads; the executor sleeps on the same.
+        self.timebase = timebase
+        self._offset_ns = wall_minus_monotonic_ns(timebase=timebase)
         self.epoch_mono_ns = epoch_wall_ns - self._offset_ns
 
     def mono_at(self, bus_ns: int) -> int:
@@ -49,7 +76,7 @@ class RunClock:
 
     def bus_now_ns(self) -> int:
         """Bus time now (may be negative before the epoch)."""
-        return int((time.monotonic_ns() - self.epoch_mono_ns) / self.time_scale)
+        return int((self.timebase.monotonic_ns() - self.epoch_mono_ns) / self.time_scale)
 
     def bus_from_mono_ns(self, mono_ns: int) -> int:
         """Bus time of a CLOCK_MONOTONIC instant."""
