@@ -49,21 +49,25 @@ def test_max_speed_replay_absorbs_every_frame_and_ends_with_the_final_state(log:
 
 
 def test_paced_replay_keeps_log_time_and_staleness_is_measured_in_it(log: Path) -> None:
-    feed = ReplayFeed(log, speed=8.0).start()  # 1.79 s of log in ~0.22 s
+    """Load-proof: pacing can only make a replay slower than its log, so only the lower bound on the wall time
+    is checked; the cursor is read after the newest queued frame's time, so it can never be behind it."""
+    t0 = time.monotonic()
+    feed = ReplayFeed(log, speed=8.0).start()  # 1.79 s of log: at least 0.22 s of wall time
     model = DashboardModel()
     dash = Dashboard(feed, model, console=quiet_console(), refresh_hz=50)
-    t0 = time.monotonic()
-    mid = None
+    cursors = []
     while not feed.ended:
         time.sleep(0.05)
+        latest = feed._latest_t
         now = feed.now()
-        if now is not None and mid is None and feed.received > 10:
-            mid = (now, feed._latest_t)
+        if now is not None and latest is not None:
+            cursors.append((latest, now))
     wall = time.monotonic() - t0
     view = dash.run()
     feed.close()
-    assert 0.15 < wall < 2.0
-    assert mid is not None and mid[1] <= mid[0] <= 1.79  # cursor between the newest queued frame and the end
+    assert wall >= 1.79 / 8.0
+    assert cursors and all(latest <= now <= 1.79 for latest, now in cursors)  # between the newest frame and the end
+    assert [now for _, now in cursors] == sorted(now for _, now in cursors)  # log time never runs backwards
     b2 = view.joints[7].tlm
     # Last B2 telemetry at 0.255 s, log ends at 1.79 s: 1.535 s of log time (the replay took ~0.22 s of wall).
     assert b2.stale and b2.age == pytest.approx(1.535)
@@ -92,13 +96,16 @@ def test_a_fast_producer_loses_no_frame_and_the_queue_depth_is_reported() -> Non
 
 
 def test_a_live_bus_clock_runs_on_between_frames_in_the_bus_time_base() -> None:
-    feed = FrameFeed("live", WALL)
+    wall = [500.0]  # the host's clock, moved by hand
+    feed = FrameFeed("live", WALL, wall=lambda: wall[0])
     feed.push(can.Message(arbitration_id=0x80, data=bytes(8), timestamp=1000.0))  # an adapter's own clock
-    first = feed.now()
-    time.sleep(0.05)
-    later = feed.now()
-    assert first == pytest.approx(1000.0, abs=0.02)
-    assert 0.04 < later - first < 0.5  # a silent bus still ages its values
+    assert feed.now() == 1000.0  # the bus's time base: 500 s ahead of the host's
+    wall[0] += 0.05
+    assert feed.now() == pytest.approx(1000.05, abs=1e-9)  # a silent bus still ages its values
+    # a later frame stamped 0.01 s after the wall clock's reading keeps the clock on the bus's time base
+    feed.push(can.Message(arbitration_id=0x80, data=bytes(8), timestamp=1000.06))
+    wall[0] += 1.0
+    assert feed.now() == pytest.approx(1001.06, abs=1e-9)
 
 
 def test_frames_pushed_by_a_run_through_the_listener_are_shown_in_their_own_time() -> None:
@@ -166,13 +173,16 @@ def test_attach_shows_a_live_bus_from_inside_another_program() -> None:
     tx = can.Bus(interface="virtual", channel="dash-attach")
     try:
         dash = attach(rx, console=quiet_console(), refresh_hz=50)
-        for msg in SyntheticTraffic().cycle(0, 0.0):
+        sent = SyntheticTraffic().cycle(0, 0.0)
+        for msg in sent:
             tx.send(msg)
-        deadline = time.monotonic() + 5.0
-        while dash.feed.received < 10 and time.monotonic() < deadline:
+        # every frame sent is received, however long the Notifier thread is held off the CPU (the 60 s bound only
+        # keeps a broken receiver from hanging the suite)
+        deadline = time.monotonic() + 60.0
+        while dash.feed.received < len(sent) and time.monotonic() < deadline:
             time.sleep(0.01)
-        dash.stop()
-        assert dash.finished and dash.model.absorbed == dash.feed.received >= 10
+        dash.stop()  # closes the feed first: the final refresh absorbs everything it queued
+        assert dash.finished and dash.model.absorbed == dash.feed.received == len(sent)
         assert dash.model.view().joints[0].tlm is not None
     finally:
         tx.shutdown()

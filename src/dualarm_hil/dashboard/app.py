@@ -133,12 +133,15 @@ class Dashboard:
         return self
 
     def stop(self, *, close_feed: bool = True) -> None:
-        """Draw the final state once more, end the display loop, and close the feed (unless told not to)."""
+        """Close the feed (unless told not to), draw the final state once more, and end the display loop.
+
+        The feed is closed first, so that the final refresh absorbs every frame its receiving side queued: none
+        can come in after the last drain."""
+        if close_feed:
+            self.feed.close()
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
-        if close_feed:
-            self.feed.close()
 
     def __enter__(self) -> Dashboard:
         return self if self._thread is not None else self.start()

@@ -49,11 +49,13 @@ class FrameFeed:
     largest number of frames found waiting at a drain: how far the display ever fell behind the receiver.
     """
 
-    def __init__(self, source: str, clock: str = FRAMES) -> None:
+    def __init__(self, source: str, clock: str = FRAMES, *, wall: Callable[[], float] = time.time) -> None:
+        """``wall``: the wall clock (float s) a live bus's clock runs on (`time.time`; a test may hand its own)."""
         if clock not in (WALL, FRAMES, REPLAY):
             raise ValueError(f"unknown clock {clock!r} (expected {WALL!r}, {FRAMES!r} or {REPLAY!r})")
         self.source = source
         self.clock = clock
+        self._wall = wall
         self._queue: deque[can.Message] = deque()
         self.received = 0
         self.max_depth = 0
@@ -77,7 +79,7 @@ class FrameFeed:
             self._observe_offset(t)
 
     def _observe_offset(self, t: float) -> None:
-        wall = time.time()
+        wall = self._wall()
         d = t - wall
         if self._offset_cur is None or wall - self._offset_start >= OFFSET_WINDOW_S:
             self._offset_prev, self._offset_cur, self._offset_start = self._offset_cur, d, wall
@@ -104,7 +106,7 @@ class FrameFeed:
         """The current instant in the data's time base (None before the first frame on a frames-clocked feed)."""
         if self.clock == WALL:
             offsets = [o for o in (self._offset_cur, self._offset_prev) if o is not None]
-            return time.time() + (max(offsets) if offsets else 0.0)
+            return self._wall() + (max(offsets) if offsets else 0.0)
         return self._latest_t
 
     @property
