@@ -162,3 +162,34 @@ def test_joint_controller_runs_unchanged_on_a_shared_memory_wire(block):
             worst = max(worst, abs(jc.q_ref - rig.q))
     assert jc.state is State.OPERATIONAL
     assert worst < 5e-3
+
+
+def test_a_block_attached_while_its_creator_writes_it_is_waited_for_until_its_magic_is_written():
+    """The creator writes the magic last; an attach that finds it still zero retries within its timeout."""
+    import threading
+    from multiprocessing import shared_memory
+
+    raw = shared_memory.SharedMemory(create=True, size=4096)  # a block created, its header not written yet
+    real = WireBlock.create(None, joints=[(1.0, 1)], wheel_torque_limits=[], grippers=0, nq=1, nv=1)
+    header = bytes(real.shm.buf[:64])
+    real.close()
+    done = threading.Event()
+
+    def finish_writing() -> None:
+        done.wait()
+        raw.buf[8:64] = header[8:]
+        raw.buf[:8] = header[:8]  # the magic last, as WireBlock.create writes it
+
+    writer = threading.Thread(target=finish_writing)
+    writer.start()
+    try:
+        with pytest.raises(SharedBlockError, match="its magic is still zero"):
+            WireBlock.attach(raw.name, timeout_s=0.0)
+        done.set()
+        attached = WireBlock.attach(raw.name, timeout_s=600.0)  # returns as soon as the magic is there
+        assert attached.layout.joints == 1
+        attached.close()
+    finally:
+        writer.join()
+        raw.close()
+        raw.unlink()

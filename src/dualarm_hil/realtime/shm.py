@@ -190,29 +190,39 @@ class WireBlock:
         layout = Layout(len(joints), len(wheel_torque_limits), grippers, nq, nv)
         shm = shared_memory.SharedMemory(name=name, create=True, size=layout.size)
         buf = shm.buf
-        HEADER.pack_into(buf, 0, MAGIC, VERSION, layout.joints, layout.wheels, layout.grippers, nq, nv, RECORD_SIZE,
-                         layout.state_offset, layout.size, os.getpid())
+        # the magic is written last: a process attaching meanwhile sees a zero magic and waits for it
+        HEADER.pack_into(buf, 0, bytes(len(MAGIC)), VERSION, layout.joints, layout.wheels, layout.grippers, nq, nv,
+                         RECORD_SIZE, layout.state_offset, layout.size, os.getpid())
         for i, (limit, counts) in enumerate(joints):
             STATIC_FIELDS.pack_into(buf, HEADER_SIZE + RECORD_SIZE * i + STATIC_OFFSET, float(limit), int(counts))
         base = HEADER_SIZE + RECORD_SIZE * layout.joints
         for j, limit in enumerate(wheel_torque_limits):
             STATIC_FIELDS.pack_into(buf, base + RECORD_SIZE * j + STATIC_OFFSET, float(limit), 0)
+        buf[: len(MAGIC)] = MAGIC
         return cls(shm, layout, owner=True)
 
     @classmethod
     def attach(cls, name: str, *, timeout_s: float = 0.0) -> WireBlock:
-        """Open an existing block, waiting up to ``timeout_s`` for it to appear; checks its magic and version."""
+        """Open an existing block, waiting up to ``timeout_s`` for it to appear and for its creator to finish
+        writing it (a block still without size or magic is one being created); checks its magic and version."""
         deadline = time.monotonic() + timeout_s
         while True:
             try:
                 with _untracked():
                     shm = shared_memory.SharedMemory(name=name)
-                break
+                if shm.size < HEADER_SIZE or bytes(shm.buf[: len(MAGIC)]) != bytes(len(MAGIC)):
+                    break
+                shm.close()  # created, its header not written yet
+                what = (f"shared-memory block {name!r} is not a version-{VERSION} wire block (its magic is still "
+                        f"zero after {timeout_s} s: its creator never finished writing it)")
             except FileNotFoundError:
-                if time.monotonic() >= deadline:
-                    raise SharedBlockError(f"no shared-memory block {name!r} "
-                                           "(is the plant or the launcher running?)") from None
-                time.sleep(0.05)
+                what = f"no shared-memory block {name!r} (is the plant or the launcher running?)"
+            except ValueError:  # "cannot mmap an empty file": created, not sized yet
+                what = (f"shared-memory block {name!r} is not a version-{VERSION} wire block (still empty after "
+                        f"{timeout_s} s)")
+            if time.monotonic() >= deadline:
+                raise SharedBlockError(what) from None
+            time.sleep(0.05)
         try:
             magic, version, nj, nw, ng, nq, nv, record, state_off, size, _pid = HEADER.unpack_from(shm.buf, 0)
         except struct.error:
