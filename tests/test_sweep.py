@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -176,33 +178,56 @@ def test_csv_rows_are_on_disk_before_the_sweep_ends(tmp_path):
     assert on_disk == [1, 2] and len(outcome.rows) == 2
 
 
+def marked_workers(mark: str) -> dict[int, float]:
+    """The live spawned worker processes whose environment holds ``mark``, with the CPU seconds each has used."""
+    found = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            if mark.encode() not in (d / "environ").read_bytes().split(b"\0"):
+                continue
+            if b"spawn_main" not in (d / "cmdline").read_bytes():
+                continue
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":  # a zombie has ended
+            found[int(d.name)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return found
+
+
 def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_path):
-    """cycle_hz 3 is invalid (its row is written at once); the 60 s runs at 4 and 5 Hz (a gain too low to
-    capture, so they would run to t_max) are cut short."""
+    """cycle_hz 3 is invalid (its row is written at once); the runs at 4 and 5 Hz have gains too low to capture
+    in their hour of simulated time (many minutes of wall time), and are cut short. Load-proof: the test waits
+    for the workers to be inside their captures (CPU time used), and a sweep that waited for them instead of
+    ending them could not end within the 240 s given, however loaded the machine."""
     out = tmp_path / "sweep"
-    argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--t-max", "60", "--set", "k_position=0.01",
-            "--workers", "2", "--no-plots", "--out", str(out)]
+    mark = f"DUALARM_TEST_SWEEP={os.getpid()}-{time.monotonic_ns()}"
+    argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--t-max", "3600", "--set", "k_position=1e-6",
+            "--set", "k_orientation=1e-6", "--workers", "2", "--no-plots", "--out", str(out)]
+    env = {**os.environ, mark.split("=")[0]: mark.split("=")[1]}
     proc = subprocess.Popen([sys.executable, "-m", "dualarm_hil", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                            stderr=subprocess.STDOUT, text=True, env=env)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 240  # only so that a broken sweep cannot hang the suite
         while time.monotonic() < deadline and not (
-                (out / "sweep.csv").exists() and len(read_csv(out / "sweep.csv")) >= 1):
-            time.sleep(0.1)
-        time.sleep(3.0)  # the workers are running their 60 s captures now
-        t0 = time.monotonic()
+                (out / "sweep.csv").exists() and len(read_csv(out / "sweep.csv")) >= 1
+                and len([s for s in marked_workers(mark).values() if s >= 3.0]) >= 2):
+            time.sleep(0.1)  # two workers past their imports and build: their captures are running
+        running = marked_workers(mark)
+        assert len([s for s in running.values() if s >= 3.0]) >= 2, running
         proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=20)
-        waited = time.monotonic() - t0
+        stdout, _ = proc.communicate(timeout=240)
     finally:
         proc.kill()
     assert proc.returncode == 130, stdout
-    assert waited < 5.0  # the workers were terminated, not waited for (a 60 s run takes > 10 s here)
     assert "interrupted after 1/3 runs" in stdout
     kept = read_csv(out / "sweep.csv")
     assert [r["value"] for r in kept] == ["3"] and kept[0]["status"] == "invalid"
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["interrupted"] is True and meta["completed"] == 1
+    assert marked_workers(mark) == {}  # the workers were ended with the sweep, none outlives it
 
 
 # --- the CLI ----------------------------------------------------------------------------------------------------
