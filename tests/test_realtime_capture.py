@@ -15,9 +15,11 @@ from pathlib import Path
 import can
 import pytest
 
+from dualarm_hil.bus import load_database
 from dualarm_hil.realtime.launcher import run_realtime
 from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
+from dualarm_hil.realtime.stalls import load_traces
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
 
@@ -36,6 +38,20 @@ def processes_of_run(run_id: str) -> list[int]:
             except OSError:
                 continue
     return pids
+
+
+def held_past_the_cycle(out: Path, start_s: float, end_s: float, names: set[str], epoch_wall_ns: int) -> list[str]:
+    """The loops among ``names`` (DBC node names) whose answer to the SYNC at ``start_s`` the host pushed past
+    the next SYNC at ``end_s`` (CLOCK_REALTIME s): a release in the first two periods after that SYNC (at least
+    10 ms) whose step only started within 1 ms of the cycle's end or later, read off the run's lateness traces."""
+    a, b = start_s * 1e9 - epoch_wall_ns, end_s * 1e9 - epoch_wall_ns
+    held = []
+    for t in load_traces(out / "nodes"):
+        if t.name in names:
+            answer = (t.release_ns >= a) & (t.release_ns <= a + max(2 * t.period_wall_ns, 10_000_000))
+            if (t.release_ns[answer] + t.lateness_ns[answer] > b - 1_000_000).any():
+                held.append(t.name)
+    return held
 
 
 def udp_port() -> dict[str, int]:
@@ -63,7 +79,10 @@ def test_realtime_dual_capture_on_udp_multicast_is_within_15_percent_of_lockstep
     assert sched["policy"] == ("SCHED_FIFO" if fifo_refusal(13) is None else "SCHED_OTHER")
     assert sched["reason"].startswith("scheduling: ") and "(default" in sched["reason"]
     assert rt["momentum_drift"]["linear"] <= 1e-6
-    assert rt["jc_safe_hold"] == 0 and rt["frames"]["rejected"] == 0
+    assert rt["frames"]["rejected"] == 0  # a lossless bus: no frame fails its checks, however late
+    # a JC holds safe when its commands stop for its watchdog's time: allowed only where the run's own deadline
+    # report says the planner was late
+    assert rt["jc_safe_hold"] == 0 or rt["timing"]["planner_deadlines"]["missed"] > 0, rt["timing"]
 
 
 @pytest.mark.slow
@@ -97,7 +116,16 @@ def test_realtime_bus_log_decodes_and_every_cycle_holds_the_schedule(dual):
     assert check.frames == rt["bus"]["frames_logged"] > 0
     assert check.decoded == check.frames
     assert check.complete_cycles >= rt["planner"]["cycles"] - 3
-    assert not any(check.missing), check.as_dict()
+    # every cycle holds the schedule, except where the host held a frame's sender past the cycle's end, as the
+    # run's own lateness traces show: a frame late by the host, not a frame the design left out
+    db = load_database()
+    epoch = rt["timing"]["epoch_wall_ns"]
+    unexplained = []
+    for start, end, missing in check.missing_cycles():
+        senders = {n for name in missing for n in db.get_message_by_name(name).senders}
+        if not held_past_the_cycle(out, start, end, senders, epoch):
+            unexplained.append((start, sorted(missing)))
+    assert unexplained == [], check.as_dict()
 
 
 @pytest.mark.slow

@@ -35,6 +35,16 @@ class RecordingCheck:
     expected: frozenset[str] = frozenset()
     #: For each complete cycle (between two SYNCs) the expected frames it lacks.
     missing: list[set[str]] = field(default_factory=list)
+    #: The recorded timestamp (s) of every SYNC, in order: checked cycle i runs from ``sync_times_s[skip + i]``
+    #: to the next one, ``skip`` being the cycles left unchecked at the start.
+    sync_times_s: list[float] = field(default_factory=list)
+    skipped_cycles: int = 0
+
+    def missing_cycles(self) -> list[tuple[float, float, set[str]]]:
+        """(start, end, frames missing) of each checked cycle that lacks a frame, in recorded time (s)."""
+        k0 = self.skipped_cycles
+        return [(self.sync_times_s[k0 + i], self.sync_times_s[k0 + i + 1], m)
+                for i, m in enumerate(self.missing) if m]
 
     @property
     def complete_cycles(self) -> int:
@@ -78,11 +88,13 @@ def check_recording(path: str | Path, *, case: str = "dual", db: Any = None, cyc
             continue
         check.decoded += 1
         if msg.arbitration_id == sync_id:
+            check.sync_times_s.append(msg.timestamp)
             if current is not None:
                 check.cycles.append(current)
             current = Counter()
         if current is not None:
             current[message.name] += 1
+    check.skipped_cycles = skip_first_cycles
     for cycle in check.cycles[skip_first_cycles:]:
         check.missing.append(set(check.expected - set(cycle)))
     return check
