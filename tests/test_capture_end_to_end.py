@@ -29,34 +29,46 @@ def test_both_cases_capture_within_60_s_and_balance_is_faster(runs):
     assert balance["capture_time_s"] < dual["capture_time_s"]
 
 
-@pytest.mark.slow
-def test_capture_times_fall_in_the_paper_windows(runs):
-    assert 15.0 <= runs["dual"][0].summary["capture_time_s"] <= 30.0
-    assert 10.0 <= runs["balance"][0].summary["capture_time_s"] <= 21.0
+# Regression pins of commit 0987778 (the figures docs/reproduction.md compares with the paper): both runs are
+# deterministic, so a capture time moves only by whole planner cycles (0.25 s) and a base change only when the
+# dynamics, the planner or the schedule change. The paper's own figures are given beside each for reference.
+CYCLE_S = 0.25
 
 
 @pytest.mark.slow
-def test_case_dual_disturbs_the_free_floating_base_as_the_paper_does(runs):
+def test_capture_times_are_pinned_to_the_planner_cycle(runs):
+    # paper: case A captures within its 30 s run (Figs. 7-8), case B faster (Figs. 13-14)
+    assert runs["dual"][0].summary["capture_time_s"] == pytest.approx(22.54, abs=CYCLE_S)
+    assert runs["balance"][0].summary["capture_time_s"] == pytest.approx(15.04, abs=CYCLE_S)
+
+
+@pytest.mark.slow
+def test_case_dual_disturbs_the_free_floating_base_as_pinned(runs):
     s = runs["dual"][0].summary
-    assert 2.5 <= float(np.linalg.norm(s["base_attitude_change_deg"])) <= 10.0
-    assert 0.01 <= float(np.linalg.norm(s["base_position_change_m"])) <= 0.1
-    assert s["rw_torque_nm"] is None
+    att = np.array(s["base_attitude_change_deg"])
+    # paper: 4.93 deg; ours 2.73 deg, its yaw and pitch signs as the paper's (docs/reproduction.md)
+    assert float(np.linalg.norm(att)) == pytest.approx(2.732, rel=0.03)
+    assert att == pytest.approx([-2.493, 0.892, -0.672], abs=0.08)
+    assert float(np.linalg.norm(s["base_position_change_m"])) == pytest.approx(0.02705, rel=0.03)
+    assert s["rw_torque_nm"] is None  # the wheels are off in case A
 
 
 @pytest.mark.slow
-def test_case_balance_holds_the_base_attitude_with_bounded_wheel_torque(runs):
+def test_case_balance_holds_the_base_attitude_and_its_wheels_reach_their_torque_limit(runs):
     s = runs["balance"][0].summary
-    assert s["max_base_attitude_deviation_deg"] < 1.5
+    # paper: 0.75 deg; ours 0.035 deg (docs/reproduction.md)
+    assert s["max_base_attitude_deviation_deg"] == pytest.approx(0.03544, rel=0.05)
     lo, hi = s["rw_torque_nm"]
-    assert -2.0 <= lo and hi <= 2.0
+    # the peak wheel torque saturates at the controller's 2 N m limit (the paper's stays in [-0.75, 0.85] N m)
+    assert lo == pytest.approx(-1.9395, rel=0.03) and hi == pytest.approx(2.0, abs=1e-9)
 
 
 @pytest.mark.slow
 def test_case_balance_base_drifts_only_along_the_half_turn_axis(runs):
     """docs/robot-model.md: with a half-turn mount Eq. (76) fails in y only, so the base moves in y alone."""
     dx, dy, dz = runs["balance"][0].summary["base_position_change_m"]
-    assert abs(dx) < 1e-4 and abs(dz) < 1e-4
-    assert abs(dy) > 1e-3
+    assert abs(dx) < 1e-6 and abs(dz) < 1e-6  # 6e-9 and 1e-8 m at 0987778
+    assert dy == pytest.approx(-5.437e-3, rel=0.03)  # regression pin of 0987778 (paper: < 6e-5 m, docs explain)
 
 
 @pytest.mark.slow
