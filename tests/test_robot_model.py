@@ -40,8 +40,44 @@ def test_every_inertia_tensor_is_physical():
         assert principal[0] + principal[1] >= principal[2] - 1e-12
 
 
+def homogeneous_chain_ee(arm, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The EE pose by 4×4 homogeneous transforms, written here from the parameters alone (not robot_fk's walk):
+    T = Trans(b_0) · Π_i [Rot(C_i) · Rot(k̂_i, θ_i) · Trans(a_i + b_i)] · Rot(C_E), base at the origin."""
+    def rot(R: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = R
+        return T
+
+    def trans(v: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = v
+        return T
+
+    T = trans(np.asarray(arm.mount_position))
+    for C, axis, link, q in zip(arm.joint_rotations, arm.joint_axes, arm.links, theta, strict=True):
+        k = np.asarray(axis, float) / np.linalg.norm(axis)
+        T = T @ rot(np.asarray(C)) @ rot(Rotation.from_rotvec(k * q).as_matrix()) @ trans(np.add(link.a, link.b))
+    T = T @ rot(np.asarray(arm.ee_rotation))
+    return T[:3, 3], T[:3, :3]
+
+
+@pytest.mark.parametrize("case", ["dual", "balance"])
+def test_fk_at_theta0_equals_an_independent_homogeneous_transform_chain(case):
+    r = build_robot(case)
+    s = model_summary(r)
+    for j, k in enumerate(("a", "b")):
+        p_e, A_e = homogeneous_chain_ee(r.arms[k], r.theta0[6 * j : 6 * j + 6])
+        np.testing.assert_allclose(s["arms"][k]["ee_position_m"], p_e, atol=1e-12)
+        # the handle's pose relative to the EE (what the camera sees), from the same independent pose
+        r_eh = A_e.T @ (r.target.handle_positions[k] - p_e)
+        assert s["arms"][k]["handle_distance_m"] == pytest.approx(float(np.linalg.norm(r_eh)), abs=1e-12)
+        A_h = Rotation.from_euler("ZYX", r.target.handle_euler_zyx_rad[k]).as_matrix()
+        angle = np.degrees(Rotation.from_matrix(A_e.T @ A_h).magnitude())
+        assert s["arms"][k]["handle_relative_angle_deg"] == pytest.approx(angle, abs=1e-9)
+
+
 def test_fk_at_theta0_gives_documented_ee_poses():
-    """docs/robot-model.md: EE-a at [2.1474, 0.3106, 0.3550], EE-b at [2.1474, 0.3570, −0.4014] (case dual)."""
+    """docs/robot-model.md's figures (a regression pin of the reconstructed arm: the paper gives no EE pose)."""
     s = model_summary(build_robot("dual"))
     np.testing.assert_allclose(s["arms"]["a"]["ee_position_m"], [2.1474, 0.3106, 0.3550], atol=1e-4)
     np.testing.assert_allclose(s["arms"]["b"]["ee_position_m"], [2.1474, 0.3570, -0.4014], atol=1e-4)
