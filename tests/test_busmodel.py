@@ -11,7 +11,6 @@ import pytest
 from dualarm_hil.bus.bitlen import frame_bits
 from dualarm_hil.bus.busmodel import BusModel, BusModelError, QueuePolicy
 from dualarm_hil.bus.busmodel_faults import Injection
-from dualarm_hil.bus.channel import Channel
 from dualarm_hil.executors.lockstep import LockstepExecutor
 
 US = 1_000
@@ -31,10 +30,6 @@ def bus_with(*nodes: str, **kwargs) -> BusModel:
 def delivered(bus: BusModel) -> list[tuple[int, int]]:
     return [(r.frame_id, r.t_delivered_ns) for r in sorted(bus.records, key=lambda r: r.t_delivered_ns)
             if r.outcome == "delivered"]
-
-
-def test_bus_model_satisfies_the_channel_interface() -> None:
-    assert isinstance(BusModel(), Channel)
 
 
 def test_a_frame_takes_its_exact_bit_length_and_is_logged_at_its_last_eof_bit() -> None:

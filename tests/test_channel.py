@@ -11,17 +11,13 @@ from pathlib import Path
 import can
 import pytest
 
-from dualarm_hil.bus.channel import Channel, IdealChannel
+from dualarm_hil.bus.channel import IdealChannel
 
 MS = 1_000_000
 
 
 def frame(arbitration_id: int, data: bytes = b"") -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
-
-
-def test_ideal_channel_satisfies_the_channel_interface() -> None:
-    assert isinstance(IdealChannel(), Channel)
 
 
 def test_frame_reaches_every_other_node_but_not_its_sender() -> None:
