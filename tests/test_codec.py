@@ -124,9 +124,10 @@ def test_out_of_range_value_is_an_error_naming_signal_and_range(codec, value):
         codec.encode("JC_CMD_A1", dict(CMD, RateSetpoint=value), counter=0)
 
 
-def test_range_bounds_themselves_encode(codec):
+def test_range_bounds_themselves_encode_and_decode_back_to_the_bound(codec):
     for v in (-0.5, 0.5):
-        codec.encode("JC_CMD_A1", dict(CMD, RateSetpoint=v), counter=0)
+        msg = codec.encode("JC_CMD_A1", dict(CMD, RateSetpoint=v), counter=0)
+        assert Codec(node="JC_A1").decode(msg).values["RateSetpoint"] == pytest.approx(v, abs=1e-12)
 
 
 def test_e2e_frame_needs_a_counter_and_refuses_a_hand_made_crc(codec):

@@ -354,7 +354,9 @@ def test_telemetry_answers_each_sync_with_the_measured_state():
     assert len(tlm) == 8  # one per SYNC
     assert tlm[-1].values["State"] == State.OPERATIONAL
     assert tlm[-1].values["Rate"] == pytest.approx(RATE_5DEG, abs=1e-3)
-    assert abs(tlm[-1].values["Torque"]) < 30.0
+    # at a steady rate the drive only overcomes the rig's viscous damping: 0.5 N·m·s/rad × 5°/s = 0.0436 N·m,
+    # reported at the DBC's 0.01 N·m resolution (and the PID's small correction on top)
+    assert tlm[-1].values["Torque"] == pytest.approx(0.5 * RATE_5DEG, abs=0.011)
     assert tlm[-1].timestamp == pytest.approx(1.75)
 
 

@@ -15,6 +15,7 @@ from dualarm_hil.cli import main
 from dualarm_hil.system.assembly import build_system
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import make_channel, run_capture
+from firmware_sim.states import State
 
 US = 1_000
 
@@ -133,9 +134,24 @@ def test_safe_hold_entries_are_counted_and_the_planner_resets_them_unless_told_n
     kept = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1, recover_safe_hold=False)).summary
     assert kept["jc_safe_hold"] == len(kept["jc_safe_hold_at_end"]) == 12  # each JC once, never reset
     assert kept["jc_safe_hold_causes"] == {"watchdog": 12} and kept["planner"]["jc_resets"] == {}
-    reset = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1)).summary
+    recovered = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1))
+    reset = recovered.summary
     assert sum(reset["planner"]["jc_resets"].values()) > 0
     assert len(reset["jc_safe_hold_at_end"]) < reset["jc_safe_hold"]
+    # each reset brings the JC out of SAFE_HOLD, and the next TRACK command back to OPERATIONAL, tracking again
+    back = 0
+    for jc in recovered.system.joints:
+        moves = jc.stats.transitions
+        for i, (_t, old, new, why) in enumerate(moves):
+            if why != "RESET":
+                continue
+            assert (old, new) == (State.SAFE_HOLD, State.PRE_OPERATIONAL), jc.name
+            if i + 1 < len(moves) and moves[i + 1][2] is State.OPERATIONAL:
+                assert moves[i + 1][3] == "TRACK"
+                back += 1
+        if jc.state is State.OPERATIONAL:
+            assert abs(jc.q_ref - jc.q) < 1e-3, jc.name  # tracking its reference again (0.4 mrad at most here)
+    assert back >= 8  # 10 resets led back to OPERATIONAL in this run (seed 1), in 9 of the 12 JCs
 
 
 def test_the_rwc_and_grippers_use_the_counter_tolerance_too():
