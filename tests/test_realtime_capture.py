@@ -19,9 +19,11 @@ from dualarm_hil.bus import load_database
 from dualarm_hil.realtime.launcher import run_realtime
 from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
-from dualarm_hil.realtime.stalls import load_traces
+from dualarm_hil.realtime.stalls import load_traces, unexplained_missing
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
+
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,20 +40,6 @@ def processes_of_run(run_id: str) -> list[int]:
             except OSError:
                 continue
     return pids
-
-
-def held_past_the_cycle(out: Path, start_s: float, end_s: float, names: set[str], epoch_wall_ns: int) -> list[str]:
-    """The loops among ``names`` (DBC node names) whose answer to the SYNC at ``start_s`` the host pushed past
-    the next SYNC at ``end_s`` (CLOCK_REALTIME s): a release in the first two periods after that SYNC (at least
-    10 ms) whose step only started within 1 ms of the cycle's end or later, read off the run's lateness traces."""
-    a, b = start_s * 1e9 - epoch_wall_ns, end_s * 1e9 - epoch_wall_ns
-    held = []
-    for t in load_traces(out / "nodes"):
-        if t.name in names:
-            answer = (t.release_ns >= a) & (t.release_ns <= a + max(2 * t.period_wall_ns, 10_000_000))
-            if (t.release_ns[answer] + t.lateness_ns[answer] > b - 1_000_000).any():
-                held.append(t.name)
-    return held
 
 
 def udp_port() -> dict[str, int]:
@@ -119,12 +107,8 @@ def test_realtime_bus_log_decodes_and_every_cycle_holds_the_schedule(dual):
     # every cycle holds the schedule, except where the host held a frame's sender past the cycle's end, as the
     # run's own lateness traces show: a frame late by the host, not a frame the design left out
     db = load_database()
-    epoch = rt["timing"]["epoch_wall_ns"]
-    unexplained = []
-    for start, end, missing in check.missing_cycles():
-        senders = {n for name in missing for n in db.get_message_by_name(name).senders}
-        if not held_past_the_cycle(out, start, end, senders, epoch):
-            unexplained.append((start, sorted(missing)))
+    unexplained = unexplained_missing(check.missing_cycles(), load_traces(out / "nodes"),
+                                      rt["timing"]["epoch_wall_ns"], lambda f: db.get_message_by_name(f).senders)
     assert unexplained == [], check.as_dict()
 
 

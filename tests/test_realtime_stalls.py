@@ -101,3 +101,26 @@ def test_targets_judged_outside_given_windows_exclude_only_the_cycles_they_hit(t
     assert excused["outside"]["jc_overrun_pct"] == 0.0
     assert excused["jc_cycles_excluded"] == 4  # 495..513 ms (widened by 5 ms): releases 495, 500, 505, 510
     assert excused["outside"]["planner_missed"] is None and excused["targets"]["planner_deadlines"] is None
+
+
+def test_a_missing_frame_is_explained_only_where_its_sender_answered_after_the_next_sync():
+    """EEC_A (5 ms loop) answers each SYNC at its first release; cycle [0, 250 ms) lacks its frame."""
+    from dualarm_hil.realtime.stalls import Trace, unexplained_missing
+
+    def eec(late_ns: int) -> Trace:
+        release = np.arange(0, 500_000_000, 5_000_000, dtype=np.int64)
+        lateness = np.zeros_like(release)
+        lateness[0] = late_ns  # its answer to the SYNC at 0
+        return Trace("sensors", "EEC_A", release, lateness, np.zeros_like(release), 5_000_000)
+
+    epoch = 1_000_000_000_000_000_000
+    cycles = [(epoch / 1e9, epoch / 1e9 + 0.25, {"GRIPPER_STATUS_A"})]
+    senders = {"GRIPPER_STATUS_A": ["EEC_A"]}.__getitem__
+    # held 251 ms: its answer started after the next SYNC, so its frame went into the next cycle
+    assert unexplained_missing(cycles, [eec(251_000_000)], epoch, senders) == []
+    # held 3 ms (over the stall threshold, but the answer still came in time): the frame was left out
+    assert unexplained_missing(cycles, [eec(3_000_000)], epoch, senders) == [(epoch / 1e9, ["GRIPPER_STATUS_A"])]
+    # another loop's hold explains nothing about EEC_A's frame
+    other = eec(251_000_000)
+    other = Trace("sensors", "RWC", other.release_ns, other.lateness_ns, other.duration_ns, other.period_wall_ns)
+    assert unexplained_missing(cycles, [other, eec(0)], epoch, senders) == [(epoch / 1e9, ["GRIPPER_STATUS_A"])]

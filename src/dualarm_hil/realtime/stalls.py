@@ -13,6 +13,7 @@ which stays the one in ``timing.targets``: this tells a miss of the schedule fro
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -162,3 +163,33 @@ def stall_report(traces: list[Trace], time_scale: float, planner: dict[str, Any]
     out["outside"] = judged["outside"]
     out["targets_outside_stalls"] = judged["targets"]
     return out
+
+
+#: A loop's answer to a SYNC is looked for in its releases this long after the SYNC (or two periods, if longer).
+ANSWER_WINDOW_NS = 10_000_000
+#: An answer that started this close to the next SYNC, or later, counts as pushed past it.
+ANSWER_SLACK_NS = 1_000_000
+
+
+def unexplained_missing(cycles: list[tuple[float, float, set[str]]], traces: list[Trace], epoch_wall_ns: int,
+                        senders: Callable[[str], Iterable[str]]) -> list[tuple[float, list[str]]]:
+    """The cycles of a recording that lack a frame the host did not push out of them.
+
+    ``cycles``: (start, end, frames missing) in CLOCK_REALTIME s, as `RecordingCheck.missing_cycles` gives them;
+    ``senders(frame)``: the DBC nodes that send a frame. A missing frame is explained when one of its senders'
+    answers to the cycle's SYNC (a release within `ANSWER_WINDOW_NS`, or two of its periods, after it) only
+    started within `ANSWER_SLACK_NS` of the next SYNC or later: the host held that loop past the cycle's end, so
+    its frame went into the next one. Returns (cycle start, frames) of the cycles left unexplained.
+    """
+    unexplained = []
+    for start_s, end_s, missing in cycles:
+        a, b = start_s * 1e9 - epoch_wall_ns, end_s * 1e9 - epoch_wall_ns
+        names = {n for frame in missing for n in senders(frame)}
+        held = False
+        for t in traces:
+            if t.name in names:
+                answer = (t.release_ns >= a) & (t.release_ns <= a + max(2 * t.period_wall_ns, ANSWER_WINDOW_NS))
+                held |= bool((t.release_ns[answer] + t.lateness_ns[answer] > b - ANSWER_SLACK_NS).any())
+        if not held:
+            unexplained.append((start_s, sorted(missing)))
+    return unexplained
