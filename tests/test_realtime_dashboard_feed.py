@@ -5,9 +5,12 @@ from __future__ import annotations
 import time
 
 import can
+import pytest
 
 from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.transport import BusSpec
+
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
 
 class Probe(can.Listener):
@@ -26,7 +29,7 @@ def test_bus_logger_feeds_its_listeners_and_the_log(tmp_path):
     try:
         for i in range(20):
             sender.send(can.Message(arbitration_id=0x300 + i, data=bytes(8), is_extended_id=False))
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 60.0  # waits for all 20; the bound only keeps a broken logger from hanging
         while len(probe.ids) < 20 and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:

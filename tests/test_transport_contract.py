@@ -21,6 +21,8 @@ import pytest
 from dualarm_hil.realtime.clock import RunClock
 from dualarm_hil.realtime.transport import BusPort, BusSpec, resolve_bus
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 VCAN = "vcan0"
 VCAN_REQUIRED = os.environ.get("VCAN_VM") == "1" or os.environ.get("DUALARM_REQUIRE_VCAN") == "1"
 
@@ -70,7 +72,20 @@ def frame(fid: int, data: bytes = b"") -> can.Message:
     return can.Message(arbitration_id=fid, data=data, is_extended_id=False)
 
 
-def recv_all(bus: can.BusABC, n: int, timeout: float = 2.0) -> list[can.Message]:
+def poll_until(port: BusPort, n: int, timeout: float = 60.0) -> list[int]:
+    """The IDs a port hands over until ``n`` have come, then whatever follows within 0.2 s. Load can only slow
+    the first part (the 60 s bound keeps a broken bus from hanging the suite); the second is where a frame that
+    should not have passed shows up."""
+    got: list[int] = []
+    deadline = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < deadline:
+        got += [m.arbitration_id for m in port.poll()]
+        time.sleep(0.005)
+    time.sleep(0.2)
+    return got + [m.arbitration_id for m in port.poll()]
+
+
+def recv_all(bus: can.BusABC, n: int, timeout: float = 30.0) -> list[can.Message]:
     out, deadline = [], time.monotonic() + timeout
     while len(out) < n and time.monotonic() < deadline:
         msg = bus.recv(0.1)
@@ -132,19 +147,17 @@ def test_a_port_never_hands_back_its_own_frames(pair):
     theirs = BusPort(b, clock, own_ids={0x080})
     mine.send(frame(0x301, b"\x01"))
     theirs.send(frame(0x080, b"\x02"))
-    time.sleep(0.2)
-    assert [m.arbitration_id for m in mine.poll()] == [0x080]
-    assert [m.arbitration_id for m in theirs.poll()] == [0x301]
+    assert poll_until(mine, 1) == [0x080]
+    assert poll_until(theirs, 1) == [0x301]
     assert mine.foreign_own_ids == 0 and theirs.foreign_own_ids == 0
 
 
 def test_a_port_keeps_only_the_ids_its_nodes_accept(pair):
     _, a, b = pair
     port = BusPort(b, RunClock(time.time_ns()), accept_ids={0x080, 0x101})
-    for fid in (0x101, 0x102, 0x080, 0x700):
+    for fid in (0x101, 0x102, 0x080, 0x700, 0x101):  # the last one accepted: the rest have come before it
         a.send(frame(fid, b"\x00"))
-    time.sleep(0.2)
-    assert [m.arbitration_id for m in port.poll()] == [0x101, 0x080]
+    assert poll_until(port, 3) == [0x101, 0x080, 0x101]
 
 
 def test_a_closed_port_refuses_to_send_and_a_second_close_is_harmless(pair):

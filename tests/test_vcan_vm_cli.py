@@ -18,6 +18,8 @@ from types import ModuleType
 
 import pytest
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 TOOLS = Path(__file__).resolve().parents[1] / "tools"
 VCAN_VM = TOOLS / "vcan-vm"
 
@@ -133,9 +135,8 @@ def test_command_status_and_both_streams_come_back_from_the_guest(fake_host: dic
 def test_guest_that_never_gets_ready_is_killed_after_the_boot_timeout(fake_host: dict[str, str],
                                                                      tmp_path: Path) -> None:
     fake_host["FAKE_QEMU_MODE"] = "hang"
-    start = time.monotonic()
+    # the fake guest hangs for 600 s: without the boot timeout run_tool's own 30 s limit would raise
     result = run_tool(["--boot-timeout", "1", "--", "true"], fake_host)
-    assert time.monotonic() - start < 10
     assert result.returncode == 124
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "did not get ready within 1 s" in lines[0] and "console.log" in lines[0]
@@ -166,12 +167,12 @@ def test_ctrl_c_kills_qemu_and_exits_130(fake_host: dict[str, str], tmp_path: Pa
     proc = subprocess.Popen([str(VCAN_VM), "--", "sleep", "600"], env=fake_host, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     pidfile = tmp_path / "qemu.pid"
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # the guest is up (the tool's signal handlers are set before it starts)
     while not pidfile.exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    time.sleep(0.3)
+    assert pidfile.exists()
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=10)
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert "interrupted by SIGINT; qemu killed" in err
     assert_gone(pidfile)
