@@ -17,6 +17,8 @@ from dualarm_hil.dashboard.app import Dashboard as DashboardClass
 from dualarm_hil.dashboard.source import FRAMES, WALL
 from dualarm_hil.dashboard.synthetic import SyntheticTraffic, write_log
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory) -> Path:

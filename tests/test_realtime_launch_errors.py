@@ -10,6 +10,8 @@ import pytest
 from dualarm_hil.realtime.launcher import _Launch, _Proc
 from dualarm_hil.realtime.transport import BusSpec
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 FAIL = "import sys; print('dualarm-hil node: error: BusError: cannot open {iface} 0: channel in use'); sys.exit(1)"
 
 

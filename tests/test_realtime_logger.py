@@ -6,10 +6,13 @@ import time
 import uuid
 
 import can
+import pytest
 
 from dualarm_hil.bus import Codec, E2ESender
 from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.transport import resolve_bus
+
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
 
 def test_logger_writes_every_frame_to_log_and_blf_and_sees_the_gripper_close(tmp_path):

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

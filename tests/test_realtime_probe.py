@@ -20,6 +20,8 @@ from dualarm_hil.realtime.probe import HOLD_NS, PERIOD_NS, host_holds_report, pr
 from dualarm_hil.realtime.stalls import load_traces
 from dualarm_hil.system.config import RunConfig
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 MS = 1_000_000
 EPOCH = 1_800_000_000_000_000_000
 

@@ -11,6 +11,8 @@ from dualarm_hil.realtime import process
 from dualarm_hil.realtime.command import rt_priority_choice
 from dualarm_hil.realtime.process import DEFAULT_RT_PRIORITY, fifo_refusal, resolve_rt_priority
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 linux_only = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="no sched_setscheduler here")
 
 

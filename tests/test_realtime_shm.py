@@ -14,6 +14,8 @@ from dualarm_hil.realtime.shm_wires import JOINTS, SharedGripperWire, SharedJoin
 from dualarm_hil.wires import JointWire
 from firmware_sim import JCConfig, JointController, SingleJointRig, State
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 
 @pytest.fixture
 def block():

@@ -5,10 +5,13 @@ from __future__ import annotations
 import time
 
 import can
+import pytest
 
 from dualarm_hil.cli import main
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
+
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
 
 class Probe(can.Listener):

@@ -197,6 +197,7 @@ def marked_workers(mark: str) -> dict[int, float]:
     return found
 
 
+@pytest.mark.timing
 def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_path):
     """cycle_hz 3 is invalid (its row is written at once); the runs at 4 and 5 Hz have gains too low to capture
     in their hour of simulated time (many minutes of wall time), and are cut short. Load-proof: the test waits

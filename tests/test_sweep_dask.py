@@ -13,6 +13,8 @@ distributed = pytest.importorskip("dask.distributed", reason="dask[distributed] 
 from dualarm_hil.cli import main  # noqa: E402
 from dualarm_hil.sweep.engine import SweepSpec, run_sweep  # noqa: E402
 
+pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
+
 
 @pytest.fixture(scope="module")
 def cluster():
