@@ -83,11 +83,11 @@ def corrupt_crc(msg: can.Message, codec: Codec, name: str) -> can.Message:
 class WheelBench:
     """An RWC on three fake wheels, with a planner-side sender of RW_CMD."""
 
-    def __init__(self, *, J: float = J_W, kp: float = KP, ramp_ns: int = CYCLE, speeds: Sequence[float] = (0, 0, 0),
+    def __init__(self, *, J: float = J_W, kp: float = KP, cycle_ns: int = CYCLE, speeds: Sequence[float] = (0, 0, 0),
                  torque_limit_nm: float = TAU_MAX) -> None:
         self.wheels = [FakeWheel(float(s)) for s in speeds]
         self.rwc = ReactionWheelController(self.wheels, wheel_inertia=J, torque_limit_nm=torque_limit_nm,
-                                           ramp_ns=ramp_ns, kp=kp, codec=Codec(node="RWC"))
+                                           cycle_ns=cycle_ns, kp=kp, codec=Codec(node="RWC"))
         self.cmd = E2ESender(planner_codec(), "RW_CMD")
 
     def command(self, t_ns: int, x: float, y: float = 0.0, z: float = 0.0) -> can.Message:
@@ -102,10 +102,10 @@ class WheelBench:
 
 # -- reaction-wheel controller ---------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("ramp_ns", [CYCLE, 2 * CYCLE])  # 4 Hz and 2 Hz runs (1 Hz: the known watchdog bug)
+@pytest.mark.parametrize("ramp_ns", [CYCLE, 2 * CYCLE, 4 * CYCLE])  # 4, 2 and 1 Hz: the ramp lasts one cycle
 def test_wheel_setpoint_is_ramped_linearly_over_the_ramp_time(ramp_ns: int) -> None:
     """With J = 0 the torque is k_p·Ω_ref (Ω = 0), so it traces the reference: a straight line over ramp_ns."""
-    bench = WheelBench(J=0.0, ramp_ns=ramp_ns)
+    bench = WheelBench(J=0.0, cycle_ns=ramp_ns)
     torque, _ = bench.step(0, [bench.command(0, 3.0, -2.0, 1.0)])
     assert torque == [0.0, 0.0, 0.0]  # Ω_ref starts at the old setpoint, 0: no step
     # Ω_ref(t) = s·Ω_cmd with s = t / ramp_ns; τ = 0.5·Ω_ref.
@@ -335,3 +335,23 @@ def test_gripper_controller_ignores_a_close_command_with_a_bad_crc() -> None:
     assert bench.gripper.commands == []
     assert st["State"] == OPEN
     assert bench.eec.codec.rejections == {"bad_crc": 1}
+
+
+@pytest.mark.parametrize("hz", [1, 2, 4, 8])
+def test_wheel_watchdog_follows_the_planner_cycle(hz: int) -> None:
+    """Commands every cycle never trip it; it trips once three cycles after the last one, at any rate."""
+    cycle = 1_000_000_000 // hz
+    bench = WheelBench(cycle_ns=cycle)
+    t = 0
+    for k in range(6):  # a command every cycle, 40 ms into it, and 5 ms ticks in between
+        while t <= k * cycle + 40 * MS:
+            bench.step(t, [bench.command(t, 1.0)] if t == k * cycle + 40 * MS else [])
+            t += 5 * MS
+    last = 5 * cycle + 40 * MS
+    assert bench.rwc.watchdog_trips == 0
+    while t <= last + 3 * cycle:  # 3 cycles after the last command: not yet (the trip needs more than 3)
+        bench.step(t)
+        t += 5 * MS
+    assert bench.rwc.watchdog_trips == 0
+    bench.step(last + 3 * cycle + 5 * MS)
+    assert bench.rwc.watchdog_trips == 1 and bench.rwc.watchdog_fault

@@ -257,3 +257,15 @@ def test_the_bus_model_run_captures_with_default_knobs_as_the_ideal_channel_does
     assert abs(model["capture_time_s"] - ideal["capture_time_s"]) <= 0.25  # within one planner cycle
     assert model["bus"]["all_within_wcrt"] and model["bus"]["load_pct"]["mean_pct"] < 5.0
     assert model["frames"]["rejected"] == 0 and model["frames"]["lost"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("hz", [1.0, 2.0, 4.0, 8.0])
+def test_case_balance_at_any_cycle_rate_never_trips_the_wheel_watchdog(hz):
+    """On a healthy bus the planner commands the wheels every cycle; the RWC's watchdog follows the cycle
+    (before, it was fixed at 3 × 250 ms, so at 1 Hz it tripped 0.755 s into every cycle)."""
+    result = run_capture(RunConfig(case="balance", cycle_hz=hz, t_max_s=12.0))
+    rwc = result.system.rwc
+    assert rwc.watchdog_ns == 3 * round(1e9 / hz)
+    assert rwc.watchdog_trips == 0 and not rwc.watchdog_fault
+    assert result.summary["rw_torque_nm"] is not None  # the wheels were driven

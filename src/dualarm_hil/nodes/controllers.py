@@ -13,6 +13,7 @@ import can
 from dualarm_hil.bus import Codec
 from dualarm_hil.nodes.common import NodeBase
 
+#: The paper's planner cycle (4 Hz), the default of the RWC's ramp and watchdog.
 PLANNER_PERIOD_NS = 250_000_000
 
 
@@ -31,14 +32,16 @@ class Gripper(Protocol):
 
 
 class ReactionWheelController(NodeBase):
-    """Drives three wheels to the speed setpoints of RW_CMD (Eq. 80), ramped over one planner period.
+    """Drives three wheels to the speed setpoints of RW_CMD (Eq. 80), ramped over one planner cycle.
 
     Control law per wheel: τ = J_w dΩ_ref/dt + k_p (Ω_ref − Ω), saturated at the torque limit; the ramp makes the
-    wheels' momentum follow the arms' smoothly between the 4 Hz setpoints, as the JCs' splines do for the joints.
+    wheels' momentum follow the arms' smoothly between the planner's setpoints, as the JCs' splines do for the
+    joints. ``cycle_ns`` is the planner's cycle: the ramp lasts one, and the watchdog trips after
+    ``watchdog_periods`` of them without a command (then the wheels hold the speed they have).
     """
 
     def __init__(self, wheels: Sequence[WheelDrive], *, wheel_inertia: float, torque_limit_nm: float,
-                 tick_ns: int = 5_000_000, ramp_ns: int = PLANNER_PERIOD_NS, kp: float = 0.5,
+                 tick_ns: int = 5_000_000, cycle_ns: int = PLANNER_PERIOD_NS, kp: float = 0.5,
                  watchdog_periods: int = 3, codec: Codec | None = None) -> None:
         super().__init__("RWC", period_ns=tick_ns, codec=codec)
         if len(wheels) != 3:
@@ -46,9 +49,11 @@ class ReactionWheelController(NodeBase):
         self.wheels = tuple(wheels)
         self.J = float(wheel_inertia)
         self.tau_max = float(torque_limit_nm)
-        self.ramp_ns = int(ramp_ns)
+        if not isinstance(cycle_ns, int) or cycle_ns <= 0:
+            raise ValueError(f"cycle_ns must be a positive int of ns, got {cycle_ns!r}")
+        self.ramp_ns = cycle_ns
         self.kp = float(kp)
-        self.watchdog_ns = int(watchdog_periods) * PLANNER_PERIOD_NS
+        self.watchdog_ns = int(watchdog_periods) * cycle_ns
         self._from = [0.0, 0.0, 0.0]
         self._to = [0.0, 0.0, 0.0]
         self._t0 = 0
@@ -59,6 +64,8 @@ class ReactionWheelController(NodeBase):
         self.torque_max = 0.0
         self.saturated = False
         self.watchdog_fault = False
+        #: how often the watchdog tripped (commands stopped for ``watchdog_periods`` cycles)
+        self.watchdog_trips = 0
 
     def _reference(self, t_ns: int) -> tuple[list[float], list[float]]:
         s = min(max((t_ns - self._t0) / self.ramp_ns, 0.0), 1.0)
@@ -84,6 +91,7 @@ class ReactionWheelController(NodeBase):
             ref, _ = self._reference(t_ns)
             self._from = self._to = ref  # hold the momentum the wheels have: no sudden dump into the base
             self.watchdog_fault = True
+            self.watchdog_trips += 1
         speeds = [w.read_speed() for w in self.wheels]
         ref, rate = self._reference(t_ns)
         J, kp, lim = self.J, self.kp, self.tau_max

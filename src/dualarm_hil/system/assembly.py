@@ -79,7 +79,7 @@ def build_system(cfg: RunConfig) -> System:
     gnc = GncNode(plant.star_sensor, plant.gyro, latency_ns=int(round(cfg.gnc_latency_ms * MS)))
     tol = cfg.counter_tolerance
     rwc = ReactionWheelController(plant.wheel_wires, wheel_inertia=robot.wheel_inertia,
-                                  torque_limit_nm=robot.wheel_torque_limit_nm, ramp_ns=cfg.cycle_ns,
+                                  torque_limit_nm=robot.wheel_torque_limit_nm, cycle_ns=cfg.cycle_ns,
                                   codec=Codec(db, node="RWC", counter_tolerance=tol))
     eecs = {k: EndEffectorController(k, plant.gripper_wires[k],
                                      codec=Codec(db, node=f"EEC_{k.upper()}", counter_tolerance=tol)) for k in ARMS}
