@@ -15,8 +15,8 @@ import argparse
 import os
 from pathlib import Path
 
+from dualarm_hil.executors.timing import percentile
 from dualarm_hil.realtime.probe import prepare_loop, sleep_loop
-from dualarm_hil.realtime.timing import percentile
 
 
 def steal_s() -> float:

@@ -19,7 +19,7 @@ from dualarm_hil.bus.bitlen import ERROR_FRAME_BITS, IFS_BITS, frame_bits
 from dualarm_hil.bus.busmodel import BusModel, QueuePolicy
 from dualarm_hil.bus.busmodel_faults import Injection
 from dualarm_hil.bus.busmodel_stats import FrameRecord
-from dualarm_hil.bus.schedule_sim import ScheduleRun
+from dualarm_hil.system.schedule_sim import ScheduleRun
 
 #: Error frame after a CRC error, ISO 11898-1 (error-active nodes): a 6-bit error flag (the receivers' flags
 #: overlap) and an 8-bit recessive delimiter = 14 bits; then the 3-bit intermission before the next SOF.

@@ -8,7 +8,7 @@ import can
 import pytest
 
 from dualarm_hil.bus import Codec, Decoded, E2ESender, load_database
-from dualarm_hil.executors.component import Component
+from dualarm_hil.component import Component
 from firmware_sim import Fault, JCConfig, JointController, Mode, SingleJointRig, State
 from firmware_sim.states import FAULT_SIGNALS
 

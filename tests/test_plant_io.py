@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dualarm_hil.executors.component import Component
+from dualarm_hil.component import Component
 from dualarm_hil.plant import Plant, SensorNoise
 from dualarm_hil.plant.wires import quantise_angle
 from dualarm_hil.robot.params import ARMS, build_robot

@@ -12,10 +12,10 @@ import can
 import pytest
 from manual_time import ManualTime
 
-from dualarm_hil.executors.component import ComponentError
+from dualarm_hil.component import ComponentError
+from dualarm_hil.executors.clock import RunClock, check_time_scale
 from dualarm_hil.executors.realtime import RealtimeExecutor
-from dualarm_hil.realtime.clock import RunClock, check_time_scale
-from dualarm_hil.realtime.timing import LoopTiming, percentile
+from dualarm_hil.executors.timing import LoopTiming, percentile
 
 MS = 1_000_000
 

@@ -10,8 +10,8 @@ import pytest
 from dualarm_hil.bus.busmodel import BusModel
 from dualarm_hil.bus.dbc import load_database
 from dualarm_hil.bus.schedule import CYCLIC, EVENT, ON_SYNC, schedule_from_database
-from dualarm_hil.bus.schedule_sim import simulate_schedule
 from dualarm_hil.executors.lockstep import LockstepExecutor
+from dualarm_hil.system.schedule_sim import simulate_schedule
 
 MS = 1_000_000
 US = 1_000

@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 import pytest
 
-from dualarm_hil.realtime.clock import RunClock
+from dualarm_hil.executors.clock import RunClock
 from dualarm_hil.realtime.transport import BusPort, BusSpec, resolve_bus
 
 pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops

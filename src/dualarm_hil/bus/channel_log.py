@@ -7,7 +7,7 @@ from typing import TextIO
 
 import can
 
-from dualarm_hil.executors.component import NS_PER_S
+from dualarm_hil.component import NS_PER_S
 
 #: Default interface name written into candump logs (the lockstep bus pretends to be SocketCAN vcan0).
 DEFAULT_CHANNEL_NAME = "vcan0"

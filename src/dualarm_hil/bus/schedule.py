@@ -15,7 +15,7 @@ from cantools.database.can import Database, Message
 
 from dualarm_hil.bus.bitlen import bit_time_ns, worst_case_bits
 from dualarm_hil.bus.rta import RtaFrame, RtaResult, analyse
-from dualarm_hil.executors.component import NS_PER_S
+from dualarm_hil.component import NS_PER_S
 
 NS_PER_MS = 1_000_000
 #: The paper's planner rate, used only when the database has no frame of class "Sync" to take it from.

@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 def _simulate(schedule, bitrate: int, args: argparse.Namespace, jitter_ns: int, tick_ns: int):
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from dualarm_hil.bus.schedule_sim import simulate_schedule
+    from dualarm_hil.system.schedule_sim import simulate_schedule
 
     duration_ns = int(round(args.simulate * 1e9))
     with Progress(TextColumn("lockstep run"), BarColumn(), TextColumn("{task.fields[t]:.1f} s simulated"),

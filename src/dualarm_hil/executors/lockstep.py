@@ -18,7 +18,7 @@ import can
 import numpy as np
 
 from dualarm_hil.bus.channel import Channel
-from dualarm_hil.executors.component import Component, ComponentError
+from dualarm_hil.component import Component, ComponentError
 from dualarm_hil.executors.latch import Latch, SupportsLatch
 
 #: Nanoseconds per simulated millisecond.

@@ -1,7 +1,7 @@
 """The real-time executor: the components of one OS process stepped at absolute deadlines on a python-can bus.
 
 Each component is released at ``phase + offset + k·period`` of bus time (integer ns since the run's epoch; see
-`dualarm_hil.realtime.clock`), and the executor sleeps until the matching CLOCK_MONOTONIC instant. It then polls
+`dualarm_hil.executors.clock`), and the executor sleeps until the matching CLOCK_MONOTONIC instant. It then polls
 the bus without blocking and steps every component due at that release with ``step(t_ns, rx)``: ``t_ns`` is the
 release time, ``rx`` the frames that arrived (bus timestamp ≤ ``t_ns``) since its previous step. What a step
 returns goes on the bus, and to the process's other components as CAN broadcasts it.
@@ -19,14 +19,13 @@ from __future__ import annotations
 import heapq
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import can
 
-from dualarm_hil.executors.component import ComponentError
-from dualarm_hil.realtime.clock import SYSTEM_TIME, RunClock, Timebase
-from dualarm_hil.realtime.timing import LoopTiming
-from dualarm_hil.realtime.transport import BusPort
+from dualarm_hil.component import ComponentError
+from dualarm_hil.executors.clock import SYSTEM_TIME, RunClock, Timebase
+from dualarm_hil.executors.timing import LoopTiming
 
 #: Longest single sleep, so that a stop request is seen within this much wall time.
 MAX_SLEEP_NS = 20_000_000
@@ -44,6 +43,15 @@ def sleep_until(target_mono_ns: int, should_stop: Callable[[], bool], timebase: 
         if remaining <= 0:
             return False
         sleep(min(remaining, MAX_SLEEP_NS) / 1e9)
+
+
+class Port(Protocol):
+    """What the executor needs of a bus: a send, and a poll that never blocks and returns the frames that arrived,
+    each stamped with its bus time of arrival (`dualarm_hil.realtime.transport.BusPort` on python-can)."""
+
+    def send(self, msg: can.Message) -> None: ...
+
+    def poll(self) -> list[can.Message]: ...
 
 
 @dataclass(eq=False)
@@ -90,9 +98,9 @@ class RealtimeStats:
 
 
 class RealtimeExecutor:
-    """Steps this process's components at absolute deadlines of a `RunClock`, on a `BusPort` (or no bus)."""
+    """Steps this process's components at absolute deadlines of a `RunClock`, on a bus `Port` (or no bus)."""
 
-    def __init__(self, port: BusPort | None, clock: RunClock, *, prepoll_ns: int = 0) -> None:
+    def __init__(self, port: Port | None, clock: RunClock, *, prepoll_ns: int = 0) -> None:
         """``prepoll_ns`` > 0: wake that long (wall ns) before each release to take the frames in, so that the
         release's own poll finds only the last ones and the step starts on time (a CAN controller's receive
         interrupt does this work on a board); the step still gets exactly the frames that arrived by its release."""
@@ -141,7 +149,7 @@ class RealtimeExecutor:
         return [s.component for s in self._slots]
 
     def timing(self) -> dict[str, dict[str, Any]]:
-        """Per component: cycles, lateness p50/p99/max [µs], overruns (see `dualarm_hil.realtime.timing`)."""
+        """Per component: cycles, lateness p50/p99/max [µs], overruns (see `dualarm_hil.executors.timing`)."""
         return {s.name: s.timing.summary() for s in self._slots}
 
     def traces(self) -> dict[str, dict[str, Any]]:
@@ -150,7 +158,7 @@ class RealtimeExecutor:
         return {s.name: {"lateness_ns": s.timing.lateness, "duration_ns": s.timing.durations,
                          "first_release_ns": s.first_ns, "period_ns": s.period_ns} for s in self._slots}
 
-    def _take_in(self, port: BusPort) -> None:
+    def _take_in(self, port: Port) -> None:
         """Poll the bus and put what arrived in every CAN node's inbox."""
         arrivals = port.poll()
         if arrivals:

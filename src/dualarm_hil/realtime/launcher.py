@@ -31,8 +31,8 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from dualarm_hil.executors.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.bus_logger import BusLogger
-from dualarm_hil.realtime.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_json
 from dualarm_hil.realtime.node_main import write_report
 from dualarm_hil.realtime.probe import host_holds_report, start_probes

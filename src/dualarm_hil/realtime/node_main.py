@@ -22,7 +22,7 @@ from typing import Any
 
 import can.cli
 
-from dualarm_hil.realtime.clock import RunClock, check_time_scale
+from dualarm_hil.executors.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.process import (
     ENV_PARENT_PID,
     GcWatch,

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from dualarm_hil.executors.realtime import sleep_until
+from dualarm_hil.executors.timing import percentile
 from dualarm_hil.realtime.process import StopFlag, die_with_parent, leave_real_time, tune_for_real_time
 from dualarm_hil.realtime.stalls import Trace, hold_windows, judge_outside
-from dualarm_hil.realtime.timing import percentile
 
 #: The probes' SCHED_FIFO priority: above every loop of a run (base + 3), below the kernel's migration threads (99).
 PROBE_PRIORITY = 98

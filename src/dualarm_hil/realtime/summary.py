@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dualarm_hil.realtime.timing import percentile
+from dualarm_hil.executors.timing import percentile
 from dualarm_hil.robot.params import Limits
 from dualarm_hil.system.summary import base_disturbance, momentum_drift, true_pose_from_table, wheel_torque_range
 

@@ -24,7 +24,7 @@ from typing import Any
 import can
 import can.util
 
-from dualarm_hil.realtime.clock import RunClock
+from dualarm_hil.executors.clock import RunClock
 
 VCAN = "vcan0"
 #: python-can's IPv4 multicast group for udp_multicast (its IPv6 default needs IPv6 multicast, often absent).
