@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from dualarm_hil.realtime.command import rt_priority_choice
+from dualarm_hil.cli.run_realtime import rt_priority_choice
 from dualarm_hil.realtime.launcher import LAYOUTS, run_realtime
 from dualarm_hil.realtime.probe import PROBE_PRIORITY
 from dualarm_hil.system.config import RunConfig

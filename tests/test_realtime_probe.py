@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from dualarm_hil.realtime.command import print_timing
+from dualarm_hil.cli.run_realtime import print_timing
 from dualarm_hil.realtime.launcher import run_realtime
 from dualarm_hil.realtime.node_main import trace_path, write_traces
 from dualarm_hil.realtime.probe import HOLD_NS, PERIOD_NS, host_holds_report, probe_path

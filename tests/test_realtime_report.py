@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rich.console import Console
 
-from dualarm_hil.realtime.command import print_timing
+from dualarm_hil.cli.run_realtime import print_timing
 
 
 def summary(*, policy="SCHED_FIFO", targets=None, stalls=None):

@@ -7,8 +7,8 @@ import os
 
 import pytest
 
+from dualarm_hil.cli.run_realtime import rt_priority_choice
 from dualarm_hil.realtime import process
-from dualarm_hil.realtime.command import rt_priority_choice
 from dualarm_hil.realtime.process import DEFAULT_RT_PRIORITY, fifo_refusal, resolve_rt_priority
 
 pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops

@@ -126,7 +126,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--pace", type=float, default=None, metavar="X",
                    help="hold the lockstep run to X times real time (e.g. 1 to watch it with --dashboard)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
-    from dualarm_hil.realtime.command import add_realtime_arguments
+    from dualarm_hil.cli.run_realtime import add_realtime_arguments
 
     add_realtime_arguments(p)
 
@@ -271,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     if args.realtime:
-        from dualarm_hil.realtime.command import run_realtime_command
+        from dualarm_hil.cli.run_realtime import run_realtime_command
 
         return run_realtime_command(args, cfg)
     out = args.out or Path("runs") / f"{cfg.case}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"

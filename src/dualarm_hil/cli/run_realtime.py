@@ -1,8 +1,9 @@
 """``dualarm-hil run --realtime``: the options it adds to `run` and what it does with them.
 
-Kept here so that `dualarm_hil.cli.run` only declares ``add_realtime_arguments(parser)`` and hands over to
-``run_realtime_command(args, cfg)``. The bus flags are python-can's long ones (``--interface``, ``--channel``,
-``--bus-kwargs``, ``--can-config``; ``run``'s own ``--bitrate`` is the bitrate of the real bus too).
+`dualarm_hil.cli.run` only declares ``add_realtime_arguments(parser)`` and hands over to
+``run_realtime_command(args, cfg)``, which runs `dualarm_hil.realtime.launcher.run_realtime`. The bus flags are
+python-can's long ones (``--interface``, ``--channel``, ``--bus-kwargs``, ``--can-config``; ``run``'s own
+``--bitrate`` is the bitrate of the real bus too).
 """
 
 from __future__ import annotations
