@@ -210,7 +210,7 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        from dualarm_hil.cli.run import print_summary
+        from dualarm_hil.cli.summary_table import print_summary
 
         console = report_console()
         print_summary({**summary, "bus": {}}, out, console)  # its bus rows describe the lockstep bus model

@@ -1,0 +1,93 @@
+"""The summary table `run` prints after a run, lockstep or real time, and its bus-latency table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{x:+.{digits}f}" for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
+    """The human-readable summary table of a run."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title=f"capture run — case {summary['case']} ({summary['status']})", show_header=False)
+    t.add_column("what", style="bold")
+    rows: list[tuple[str, str]] = []
+    t.add_column("value")
+    cap = summary["capture_time_by_arm_s"]
+    rows.append(("captured", "[green]yes[/green]" if summary["captured"] else "[red]no[/red]"))
+    by_arm = "   (" + ", ".join(f"arm-{k} {v:.2f}" for k, v in cap.items()) + ")" if cap else ""
+    rows.append(("capture time [s]", _fmt(summary["capture_time_s"]) + by_arm))
+    rtf = summary["real_time_factor"]
+    rows.append(("simulated / wall [s]", f"{summary['sim_time_s']:.2f} / {summary['wall_time_s']:.2f}"
+                 + (f"   (×{rtf:.1f} real time)" if rtf else "")))
+    rows.append(("base CM change [m]", _fmt(summary["base_position_change_m"])))
+    rows.append(("base attitude change [°] (z-y-x)", _fmt(summary["base_attitude_change_deg"], 3)))
+    rows.append(("max base CM deviation [m]", _fmt(summary["max_base_position_deviation_m"])))
+    rows.append(("max base attitude deviation [°]", _fmt(summary["max_base_attitude_deviation_deg"])))
+    rows.append(("reaction-wheel torque [N·m]", _fmt(summary["rw_torque_nm"], 3)))
+    md = summary["momentum_drift"]
+    rows.append(("momentum drift (lin, ang)", f"{_fmt(md['linear'], 3)} kg·m/s, {_fmt(md['angular'], 3)} N·m·s"))
+    fr = summary["frames"]
+    rows.append(("frames sent / rejected", f"{fr['sent']} / {fr['rejected']}"))
+    if fr.get("lost"):
+        rows.append(("frames lost on the bus", str(fr["lost"])))
+    stale = summary["planner"]["stale_inputs"]
+    rows.append(("stale planner inputs", ", ".join(f"{k}×{v}" for k, v in stale.items()) or "none"))
+    if summary.get("jc_safe_hold"):
+        causes = ", ".join(f"{k} ×{v}" for k, v in summary["jc_safe_hold_causes"].items())
+        at_end = summary["jc_safe_hold_at_end"]
+        rows.append(("JC SAFE_HOLD entries", f"[red]{summary['jc_safe_hold']}[/red] ({causes}); "
+                     + (f"[red]still in it: {', '.join(at_end)}[/red]" if at_end else "all reset by the planner")))
+    bus = summary.get("bus", {})
+    if bus.get("model") == "bit-level":
+        load = bus["load_pct"]
+        rows.append(("bus", f"{bus['bitrate'] / 1e3:g} kbit/s, {bus['queue_policy']} queues, load "
+                     f"{_fmt(load['mean_pct'], 3)} % (max {_fmt(load['max_per_cycle_pct'], 3)} % per cycle)"))
+        w = bus["worst_response_to_wcrt"]
+        ok = "[green]yes[/green]" if bus["all_within_wcrt"] else "[red]no[/red]"
+        rows.append(("measured response ≤ WCRT", f"{ok}   (worst {w['frame']}: {w['ratio']:.2f} of its WCRT)"))
+    elif bus:
+        rows.append(("bus", f"ideal channel, {bus['latency_us']:g} µs latency"))
+    if summary["error"]:
+        rows.append(("error", f"[red]{summary['error']}[/red]"))
+    if out is not None:
+        rows.append(("run folder", str(out)))
+    for label, value in rows:
+        t.add_row(escape(label), value)
+    console.print(t)
+    if bus.get("model") == "bit-level":
+        console.print(latency_table(bus))
+
+
+def latency_table(bus: dict[str, Any]):
+    """Measured latencies per frame class (µs), and the worst measured response beside its WCRT."""
+    from rich.table import Table
+
+    t = Table(title="bus latency by frame class [µs]; summary.json has every frame")
+    for col in ("class", "delivered", "queueing mean/max", "transmission mean/max", "end-to-end mean/p99/max",
+                "worst response/WCRT"):
+        t.add_column(col, justify="left" if col == "class" else "right")
+
+    def stat(s: dict[str, float | None], keys: tuple[str, ...] = ("mean", "max")) -> str:
+        return "—" if s["mean"] is None else "/".join(f"{s[k]:.0f}" for k in keys)
+
+    for cls, c in bus["classes"].items():
+        frames = [f for f in bus["frames"].values() if f["class"] == cls and f["response_us"]["max"] is not None]
+        worst = max(frames, key=lambda f: f["response_us"]["max"] / (f["wcrt_us"] or float("inf")), default=None)
+        wc = "—" if worst is None or worst["wcrt_us"] is None else \
+            f"{worst['response_us']['max']:.0f}/{worst['wcrt_us']:.0f} {worst['id']}"
+        t.add_row(cls, f"{c['delivered']}/{c['sent']}", stat(c["queueing_us"]), stat(c["transmission_us"]),
+                  stat(c["latency_us"], ("mean", "p99", "max")), wc)
+    return t
