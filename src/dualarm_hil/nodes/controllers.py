@@ -1,34 +1,21 @@
 """The reaction-wheel controller (RWC) and the end-effector (gripper) controllers (EEC_A, EEC_B).
 
-Both accept only E2E-valid commands addressed to them, drive the plant through wires, and report on SYNC.
+Both accept only E2E-valid commands addressed to them, drive the plant through their `dualarm_hil.wires`
+(`WheelWire`, `GripperWire`), and report on SYNC.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol
 
 import can
 
 from dualarm_hil.bus import Codec
 from dualarm_hil.nodes.common import NodeBase
+from dualarm_hil.wires import GripperWire, WheelWire
 
 #: The paper's planner cycle (4 Hz), the default of the RWC's ramp and watchdog.
 PLANNER_PERIOD_NS = 250_000_000
-
-
-class WheelDrive(Protocol):
-    """One wheel's wires: speed in [rad/s], torque out [N·m]."""
-
-    def read_speed(self) -> float: ...
-    def write_torque(self, torque_nm: float) -> None: ...
-
-
-class Gripper(Protocol):
-    """One gripper's wire: close or open, and whether it holds the handle."""
-
-    def command(self, close: bool) -> None: ...
-    def is_closed(self) -> bool: ...
 
 
 class ReactionWheelController(NodeBase):
@@ -40,7 +27,7 @@ class ReactionWheelController(NodeBase):
     ``watchdog_periods`` of them without a command (then the wheels hold the speed they have).
     """
 
-    def __init__(self, wheels: Sequence[WheelDrive], *, wheel_inertia: float, torque_limit_nm: float,
+    def __init__(self, wheels: Sequence[WheelWire], *, wheel_inertia: float, torque_limit_nm: float,
                  tick_ns: int = 5_000_000, cycle_ns: int = PLANNER_PERIOD_NS, kp: float = 0.5,
                  watchdog_periods: int = 3, codec: Codec | None = None) -> None:
         super().__init__("RWC", period_ns=tick_ns, codec=codec)
@@ -126,7 +113,7 @@ class ReactionWheelController(NodeBase):
 class EndEffectorController(NodeBase):
     """Gripper controller k: closes on an E2E-valid CLOSE command and reports the gripper state on SYNC."""
 
-    def __init__(self, arm: str, gripper: Gripper, *, tick_ns: int = 5_000_000, codec: Codec | None = None) -> None:
+    def __init__(self, arm: str, gripper: GripperWire, *, tick_ns: int = 5_000_000, codec: Codec | None = None) -> None:
         super().__init__(f"EEC_{arm.upper()}", period_ns=tick_ns, codec=codec)
         self.arm = arm
         self.gripper = gripper

@@ -1,7 +1,7 @@
 """The sensor nodes: hand-eye camera processors and the GNC subsystem (star sensor + gyro).
 
-Each is triggered by SYNC, samples its sensor at that instant, and sends its frames after its processing
-latency, with the measurement's age (send time minus sampling time) in the frame.
+Each is triggered by SYNC, samples its sensor wire (`dualarm_hil.wires`) at that instant, and sends its frames
+after its processing latency, with the measurement's age (send time minus sampling time) in the frame.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from dualarm_hil.bus import Codec
 from dualarm_hil.nodes.common import NodeBase
-from dualarm_hil.plant.sensors import Gyro, HandEyeCamera, StarSensor
+from dualarm_hil.wires import CameraWire, GyroWire, StarSensorWire
 
 TICK_NS = 1_000_000
 
@@ -72,7 +72,7 @@ class SyncSampledNode(NodeBase):
 class CameraNode(SyncSampledNode):
     """Hand-eye camera processor k: pose of handle k in the EE-k frame, 250 ms image period (Sect. 4.2)."""
 
-    def __init__(self, camera: HandEyeCamera, *, latency_ns: int = 20_000_000, codec: Codec | None = None,
+    def __init__(self, camera: CameraWire, *, latency_ns: int = 20_000_000, codec: Codec | None = None,
                  tick_ns: int = TICK_NS) -> None:
         super().__init__(f"CAM_{camera.arm.upper()}", latency_ns=latency_ns, codec=codec, tick_ns=tick_ns)
         self.camera = camera
@@ -102,7 +102,7 @@ class CameraNode(SyncSampledNode):
 class GncNode(SyncSampledNode):
     """The GNC subsystem: base attitude Ψ_b (star sensor) and body rate ω_0 (gyro), sampled on SYNC."""
 
-    def __init__(self, star: StarSensor, gyro: Gyro, *, latency_ns: int = 5_000_000, codec: Codec | None = None,
+    def __init__(self, star: StarSensorWire, gyro: GyroWire, *, latency_ns: int = 5_000_000, codec: Codec | None = None,
                  tick_ns: int = TICK_NS) -> None:
         super().__init__("GNC", latency_ns=latency_ns, codec=codec, tick_ns=tick_ns)
         self.star, self.gyro = star, gyro

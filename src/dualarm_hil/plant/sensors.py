@@ -1,4 +1,4 @@
-"""The plant's sensors: star sensor, gyro and hand-eye cameras, each reading the published plant state.
+"""The plant's sensor wires (`dualarm_hil.wires`): star sensor, gyro and hand-eye cameras, reading the published state.
 
 Every reading carries ``t_ns``, the time of the state it was taken from. Noise is optional, zero-mean Gaussian,
 drawn from a numpy Generator handed in; attitude noise is a small random rotation (not noise on Euler angles,
@@ -7,8 +7,6 @@ which would be ill-conditioned near β = ±90°).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -16,34 +14,9 @@ from scipy.spatial.transform import Rotation
 from dualarm_hil.plant.state import PlantState
 from dualarm_hil.robot.params import ARMS
 from dualarm_hil.robot.rotations import euler_zyx_from_matrix
+from dualarm_hil.wires import AttitudeReading, CameraReading, RateReading
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class AttitudeReading:
-    """Star sensor: base attitude Ψ_b as z-y-x Euler angles [α, β, γ] (rad) at time ``t_ns``."""
-
-    t_ns: int
-    euler_zyx_rad: Array
-
-
-@dataclass(frozen=True)
-class RateReading:
-    """Gyro: base angular velocity in the base frame Σ_B (rad/s) at time ``t_ns``."""
-
-    t_ns: int
-    body_rate_rad_s: Array
-
-
-@dataclass(frozen=True)
-class CameraReading:
-    """Hand-eye camera k (Eq. 56): handle k's position r_eh (m) and attitude Ψ_eh (z-y-x, rad) in the EE-k frame."""
-
-    t_ns: int
-    arm: str
-    position_m: Array
-    euler_zyx_rad: Array
 
 
 def _check(sigma: float, rng: np.random.Generator | None, what: str) -> float:
@@ -62,7 +35,7 @@ def _perturb(R: Array, sigma: float, rng: np.random.Generator | None) -> Array:
 
 
 class StarSensor:
-    """Base attitude, as a star tracker on the base reports it."""
+    """Base attitude, as a star tracker on the base reports it; a `StarSensorWire`."""
 
     def __init__(self, state: PlantState, *, sigma_rad: float = 0.0, rng: np.random.Generator | None = None) -> None:
         self._state = state
@@ -76,7 +49,7 @@ class StarSensor:
 
 
 class Gyro:
-    """Base body rate, as a rate-integrating gyro package on the base reports it."""
+    """Base body rate, as a rate-integrating gyro package on the base reports it; a `GyroWire`."""
 
     def __init__(self, state: PlantState, *, sigma_rad_s: float = 0.0, rng: np.random.Generator | None = None) -> None:
         self._state = state
@@ -92,7 +65,7 @@ class Gyro:
 
 
 class HandEyeCamera:
-    """The camera on EE-k: the pose of handle k relative to the EE frame (Eq. 56)."""
+    """The camera on EE-k: the pose of handle k relative to the EE frame (Eq. 56); a `CameraWire`."""
 
     def __init__(
         self,

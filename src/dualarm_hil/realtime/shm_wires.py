@@ -1,4 +1,4 @@
-"""The controller's side of the shared-memory wires: a `dualarm_hil.wires.JointWire`, a wheel drive and a gripper.
+"""The controller's side of the shared-memory wires: `dualarm_hil.wires`' `JointWire`, `WheelWire`, `GripperWire`.
 
 They are what the JC firmware, the reaction-wheel controller and the end-effector controllers are handed in a
 real-time run instead of the in-process plant's latched wires, so the same component code runs unchanged. Each
@@ -25,7 +25,7 @@ def _finite(value: float, what: str) -> float:
 
 
 class SharedJointWire:
-    """Encoder in, torque out, for joint ``index`` (0..11: arm a joints 1..6, then arm b), over shared memory."""
+    """Encoder in, torque out, for joint ``index`` (0..11: A1..A6, then B1..B6), over shared memory; a `JointWire`."""
 
     def __init__(self, block: WireBlock, index: int, now_ns: NowFn) -> None:
         if not 0 <= index < block.layout.joints:
@@ -56,7 +56,7 @@ class SharedJointWire:
 
 
 class SharedWheelWire:
-    """Speed in, torque out, for reaction wheel ``axis`` (0, 1, 2 = x, y, z), over shared memory."""
+    """Speed in, torque out, for reaction wheel ``axis`` (0, 1, 2 = x, y, z), over shared memory; a `WheelWire`."""
 
     def __init__(self, block: WireBlock, axis: int, now_ns: NowFn) -> None:
         if not 0 <= axis < block.layout.wheels:
@@ -79,7 +79,7 @@ class SharedWheelWire:
 
 
 class SharedGripperWire:
-    """Close/open command in, closed state out, for gripper ``index`` (0 = arm a, 1 = arm b), over shared memory."""
+    """Close/open command in, closed state out, for gripper ``index`` (0 = arm a, 1 = arm b); a `GripperWire`."""
 
     def __init__(self, block: WireBlock, index: int, now_ns: NowFn) -> None:
         if not 0 <= index < block.layout.grippers:
