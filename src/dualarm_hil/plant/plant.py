@@ -1,9 +1,10 @@
 """The MuJoCo plant: the free-floating dual-arm robot and the moving target, stepped by whoever owns time.
 
 `Plant` reads no clock: `advance(t_ns)` integrates the physics up to ``t_ns``. It is also a `Component` (name
-"plant", period 1 ms) whose ``step`` does exactly that. Controllers reach it through latched wires (`plant.wires`);
-the executor calls `latch()` after every instant. Sensors (`plant.sensors`) read the state published by the last
-latch, stamped with its time.
+"plant", period 1 ms) whose ``step`` does exactly that. Controllers reach it through latched wires (`plant.wires`,
+the `dualarm_hil.wires` protocols), which go through its wire API only (`encoder_sample`, `wheel_speed_sample`,
+`command_torque`, `latch_joint`/`latch_wheel`, the gripper methods); the executor calls `latch()` after every
+instant. Sensors (`plant.sensors`) read the state published by the last latch, stamped with its time.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from dualarm_hil.plant.mjcf import build_mjcf
 from dualarm_hil.plant.sensors import Gyro, HandEyeCamera, StarSensor
 from dualarm_hil.plant.settings import PlantSettings, SensorNoise
 from dualarm_hil.plant.state import ModelIndex, PlantState
-from dualarm_hil.plant.wires import GripperWire, PlantJointWire, WheelWire
+from dualarm_hil.plant.wires import PlantGripperWire, PlantJointWire, PlantWheelWire
 from dualarm_hil.robot.params import ARMS, Robot
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx
 
@@ -100,8 +101,8 @@ class Plant:
         self._sampled = True  # whether the three lists above hold the published snapshot's readings
 
         self.joint_wires: tuple[PlantJointWire, ...] = tuple(PlantJointWire(self, i) for i in range(n_joints))
-        self.wheel_wires: tuple[WheelWire, ...] = tuple(WheelWire(self, j) for j in range(3))
-        self.gripper_wires: dict[str, GripperWire] = {k: GripperWire(self, k) for k in ARMS}
+        self.wheel_wires: tuple[PlantWheelWire, ...] = tuple(PlantWheelWire(self, j) for j in range(3))
+        self.gripper_wires: dict[str, PlantGripperWire] = {k: PlantGripperWire(self, k) for k in ARMS}
         self._gripper_list = tuple(self.gripper_wires.values())
 
         nz = settings.noise
@@ -165,8 +166,8 @@ class Plant:
         self.closed_at.clear()
         self.state.t_ns = 0
         self.state.invalidate()
-        for wire in self.gripper_wires.values():
-            wire._pending = None
+        for wire in self._gripper_list:
+            wire.discard()
         self.latch()
 
     @staticmethod
@@ -242,7 +243,26 @@ class Plant:
         self._wheel_speed = pd.qvel[self._wv].tolist()
         self._sampled = True
 
-    def _latch_joint(self, i: int) -> None:
+    # ---- the wires' side: what `plant.wires` reads and writes between latches -----------------------------------
+
+    def encoder_sample(self, i: int) -> tuple[float, float]:
+        """Joint ``i``'s encoder at the last latch: angle [rad] and rate [rad/s] in whole counts (per second)."""
+        if not self._sampled:
+            self._sample_wires()
+        return self._enc_angle[i], self._enc_rate[i]
+
+    def wheel_speed_sample(self, j: int) -> float:
+        """Wheel ``j``'s speed relative to the base [rad/s] at the last latch."""
+        if not self._sampled:
+            self._sample_wires()
+        return self._wheel_speed[j]
+
+    def command_torque(self, actuator: int, torque_nm: float) -> None:
+        """Set MuJoCo actuator ``actuator``'s torque [N·m] (saturated by the wire); the next latch applies it."""
+        self._pending[actuator] = torque_nm
+
+    def latch_joint(self, i: int) -> None:
+        """Latch joint ``i`` alone: hand its pending torque to the physics, sample its encoder from the live state."""
         if not self._sampled:
             self._sample_wires()
         a = self.index.joint_actuators[i]
@@ -251,7 +271,8 @@ class Plant:
         self._enc_angle[i] = float(np.rint(self.data.qpos[self.index.joint_qpos[i]] * per) * q)
         self._enc_rate[i] = float(np.rint(self.data.qvel[self.index.joint_qvel[i]] * per) * q)
 
-    def _latch_wheel(self, j: int) -> None:
+    def latch_wheel(self, j: int) -> None:
+        """Latch wheel ``j`` alone: hand its pending torque to the physics, sample its speed from the live state."""
         if not self._sampled:
             self._sample_wires()
         a = self.index.wheel_actuators[j]

@@ -1,8 +1,10 @@
-"""The plant's side of the wires: joint encoder/motor, reaction-wheel drive and gripper, all latched.
+"""The plant's side of the wires: `dualarm_hil.wires`' joint, wheel and gripper wires, all latched.
 
 Latching keeps lockstep order-independent: a read returns what the last ``latch()`` sampled, and a write only takes
 effect when the next ``latch()`` hands it to the physics, which uses it from the next physics step on. The
-executor calls ``Plant.latch()`` once after every instant (or each wire's own ``latch()``).
+executor calls ``Plant.latch()`` once after every instant (or each wire's own ``latch()``). The wires reach the
+plant through its public wire API only (`Plant.encoder_sample`, `command_torque`, `latch_joint`, ...); the
+sensor wires are `dualarm_hil.plant.sensors`.
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ class PlantJointWire:
     """Encoder in, torque out, for joint ``index`` (0..11: arm a joints 1..6, then arm b); a `JointWire`."""
 
     def __init__(self, plant: Plant, index: int) -> None:
-        self._plant = plant
         self.index = index
         self.arm = "a" if index < plant.robot.arms["a"].n else "b"
         self.joint = index % plant.robot.arms["a"].n  # 0-based joint number within its arm
@@ -46,54 +47,53 @@ class PlantJointWire:
         self.counts_per_rev = drive.encoder_counts_per_rev
         self._actuator = int(plant.index.joint_actuators[index])
         self._what = f"torque for joint {self.arm}{self.joint + 1}"  # for the error, built once, not per write
+        # the plant's wire API as bound methods, looked up once: these calls run 200 times a second per joint
+        self._sample, self._command, self._latch = plant.encoder_sample, plant.command_torque, plant.latch_joint
 
     def read_encoder(self) -> tuple[float, float]:
         """The angle [rad] and rate [rad/s] sampled at the last latch, quantised to whole counts (per second)."""
-        p = self._plant
-        if not p._sampled:
-            p._sample_wires()
-        i = self.index
-        return p._enc_angle[i], p._enc_rate[i]
+        return self._sample(self.index)
 
     def write_torque(self, torque_nm: float) -> None:
         """Command the motor torque [N·m], saturated at the joint's limit; applied from the next latch on."""
         tau = _finite(torque_nm, self._what)
         lim = self.torque_limit_nm
-        self._plant._pending[self._actuator] = min(max(tau, -lim), lim)
+        self._command(self._actuator, min(max(tau, -lim), lim))
 
     def latch(self) -> None:
         """Hand the pending torque to the physics and sample the encoder (this wire only)."""
-        self._plant._latch_joint(self.index)
+        self._latch(self.index)
 
 
-class WheelWire:
-    """Speed in, torque out, for the reaction wheel about base axis ``axis`` (0, 1, 2 = x, y, z)."""
+class PlantWheelWire:
+    """Speed in, torque out, for the reaction wheel about base axis ``axis`` (0, 1, 2 = x, y, z); a `WheelWire`."""
 
     def __init__(self, plant: Plant, axis: int) -> None:
-        self._plant = plant
         self.axis = axis
         self.torque_limit_nm = plant.robot.wheel_torque_limit_nm
+        self._actuator = int(plant.index.wheel_actuators[axis])
+        self._sample, self._command, self._latch = plant.wheel_speed_sample, plant.command_torque, plant.latch_wheel
 
     def read_speed(self) -> float:
         """The wheel speed relative to the base [rad/s], sampled at the last latch."""
-        p = self._plant
-        if not p._sampled:
-            p._sample_wires()
-        return p._wheel_speed[self.axis]
+        return self._sample(self.axis)
 
     def write_torque(self, torque_nm: float) -> None:
         """Command the wheel motor torque [N·m], saturated at its limit; applied from the next latch on."""
         tau = _finite(torque_nm, f"wheel {self.axis} torque")
         lim = self.torque_limit_nm
-        self._plant._pending[self._plant.index.wheel_actuators[self.axis]] = min(max(tau, -lim), lim)
+        self._command(self._actuator, min(max(tau, -lim), lim))
 
     def latch(self) -> None:
         """Hand the pending torque to the physics and sample the speed (this wire only)."""
-        self._plant._latch_wheel(self.axis)
+        self._latch(self.axis)
 
 
-class GripperWire:
-    """Close/open command in, closed state out, for arm ``arm``'s gripper (closing welds the EE to its handle)."""
+class PlantGripperWire:
+    """Close/open command in, closed state out, for arm ``arm``'s gripper (closing welds the EE to its handle).
+
+    A `GripperWire`; it holds the command until the latch carries it out with `Plant.close_gripper`/`open_gripper`.
+    """
 
     def __init__(self, plant: Plant, arm: str) -> None:
         self._plant = plant
@@ -110,6 +110,10 @@ class GripperWire:
     def is_closed(self) -> bool:
         """Whether the gripper was closed at the last latch."""
         return self._closed
+
+    def discard(self) -> None:
+        """Drop a command not yet latched (the plant's reset)."""
+        self._pending = None
 
     def latch(self) -> None:
         """Carry out a pending command and sample the state."""
