@@ -2,7 +2,8 @@
 """Fingerprint the lockstep bus logs of a fixed set of capture runs, to show a refactor changed no behaviour.
 
 Each configuration (both cases, both methods, latency, loss, jitter, cycle rates, the ideal bus) is run to its
-end in lockstep; its bus log's SHA-256, capture time and status are printed. ``--save FILE`` records them,
+end in lockstep; its bus log's SHA-256, capture time and status are printed, and the summary's SHA-256 (without
+its wall-clock figures) is recorded too. ``--save FILE`` records them,
 ``--check FILE`` compares with a recording and exits 1 naming every configuration that differs.
 
     python3 tools/bus_log_fingerprints.py --save /tmp/before.json     # on the old code
@@ -44,7 +45,18 @@ def fingerprint(name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
         result = run_capture(RunConfig(**kwargs), out_dir=Path(tmp), plots=False)
         digest = hashlib.sha256((Path(tmp) / "bus.log").read_bytes()).hexdigest()
     s = result.summary
-    return {"bus_log_sha256": digest, "capture_time_s": s["capture_time_s"], "status": s["status"]}
+    return {"bus_log_sha256": digest, "capture_time_s": s["capture_time_s"], "status": s["status"],
+            "summary_sha256": summary_digest(s)}
+
+
+#: Summary keys that measure the machine, not the run: left out of the summary's digest.
+WALL_CLOCK_KEYS = ("wall_time_s", "real_time_factor")
+
+
+def summary_digest(summary: dict[str, Any]) -> str:
+    """SHA-256 of the summary as JSON (sorted keys), without the wall-clock figures."""
+    kept = {k: v for k, v in summary.items() if k not in WALL_CLOCK_KEYS}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,6 +39,8 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("-m", dest="marker", default=None, metavar="MARKEXPR",
                    help="run only the tests this pytest marker expression selects (e.g. timing)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the runs here (after each)")
+    p.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
+                   help="write each failed run's whole pytest output here (run-K.log)")
     p.add_argument("--stop-on-failure", action="store_true", help="stop after the first failed run")
     argv = list(sys.argv[1:] if argv is None else argv)
     extra: list[str] = []
@@ -93,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
                 for line in failures[:20]:
                     print(f"    {line}", flush=True)
                 run["failures"] = failures
+                if args.log_dir is not None:
+                    args.log_dir.mkdir(parents=True, exist_ok=True)
+                    (args.log_dir / f"run-{k}.log").write_text(proc.stdout)
+                    run["log"] = str(args.log_dir / f"run-{k}.log")
             if args.json is not None:
                 args.json.write_text(json.dumps({"command": cmd, "busy": args.busy, "runs": runs}, indent=1) + "\n")
             if proc.returncode != 0 and args.stop_on_failure:
