@@ -34,7 +34,6 @@ from numpy.typing import NDArray
 from dualarm_hil.executors.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_json
-from dualarm_hil.realtime.node_main import write_report
 from dualarm_hil.realtime.probe import host_holds_report, start_probes
 from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag, resolve_rt_priority
 from dualarm_hil.realtime.roles import JC_OFFSET_NS, jc_configs_of
@@ -55,11 +54,11 @@ from dualarm_hil.realtime.transport import (
     one_handle_hint,
     resolve_bus,
 )
+from dualarm_hil.robot.params import mission_arms
+from dualarm_hil.system.run_summary import SETTLE_NS, write_run_folder
 
 Array = NDArray[np.float64]
 LAYOUTS = ("per-node", "grouped", "compact")
-#: Bus time the run goes on after the last gripper CLOSE, as the lockstep run (lockstep_run.SETTLE_NS).
-SETTLE_NS = 20_000_000
 #: Wall time between the start line and the epoch (every process must have read it by then).
 START_LEAD_NS = 400_000_000
 STOP_GRACE_S = 15.0
@@ -410,7 +409,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     if "PLANNER" not in nodes_of(reports) and logger is not None and epoch is not None and run.clock is not None:
         _captures_from_bus(summary, logger, run.clock, cfg, table)
     result = RealtimeResult(summary, table, out)
-    result.files = _write_outputs(out, result, plots=plots)
+    result.files = write_run_folder(out, summary, table, plots=plots)
     return result
 
 
@@ -418,7 +417,7 @@ def _supervise(run: _Launch, logger: BusLogger, cfg: Any, progress: ProgressFn |
     """Wait for the capture (on the bus), t_max, a signal or a failure; return (status, error)."""
     assert run.clock is not None
     clock = run.clock
-    mission = ("a", "b") if cfg.case == "dual" else ("a",)
+    mission = mission_arms(cfg.case)
     t_end = int(round(cfg.t_max_s * 1e9))
     while True:
         time.sleep(POLL_S)
@@ -476,31 +475,9 @@ def _captures_from_bus(summary: dict[str, Any], logger: BusLogger, clock: RunClo
     from dualarm_hil.system.summary import base_disturbance
 
     caps = {k: clock.bus_from_wall_s(ts) / 1e9 for k, ts in logger.close_seen.items()}
-    mission = ("a", "b") if cfg.case == "dual" else ("a",)
+    mission = mission_arms(cfg.case)
     summary["capture_time_by_arm_s"] = caps
     summary["captured"] = all(k in caps for k in mission)
     summary["capture_time_s"] = max(caps.values()) if summary["captured"] else None
     summary["capture_source"] = "gripper CLOSE frames on the bus (external planner)"
     summary.update(base_disturbance(table, summary["capture_time_s"]))
-
-
-def _write_outputs(out: Path, result: RealtimeResult, *, plots: bool) -> list[Path]:
-    """summary.json, trajectories.csv and the plots next to bus.log, nodes/ and logs/."""
-    from dualarm_hil.system.recorder import COLUMNS
-
-    files = []
-    traj = out / "trajectories.csv"
-    np.savetxt(traj, result.table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
-    files.append(traj)
-    if plots and len(result.table) > 1:
-        try:
-            from dualarm_hil.system.plots import write_plots
-
-            files += write_plots(result.table, out, result.summary["case"], result.summary["capture_time_by_arm_s"])
-        except Exception as exc:  # plots are a convenience; the summary says why they are missing
-            result.summary.setdefault("timing", {}).setdefault("notes", []).append(f"plots failed: {exc}")
-    summary_path = out / "summary.json"
-    write_report(summary_path, result.summary)
-    files.append(summary_path)
-    files += [p for p in (out / "bus.log", out / "bus.blf") if p.exists()]
-    return files

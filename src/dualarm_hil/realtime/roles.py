@@ -15,6 +15,7 @@ from typing import Any
 
 from dualarm_hil.realtime.shm import WireBlock
 from dualarm_hil.realtime.shm_wires import JOINTS, NowFn, SharedGripperWire, SharedJointWire, SharedWheelWire
+from dualarm_hil.system.reports import jc_report, planner_report, sensor_reports
 
 ROLES = ("plant", "planner", "sensors", "joints")
 #: Default shift of the JC ticks after the plant step of the same millisecond: a JC then reads the encoder the
@@ -77,14 +78,6 @@ def parse_joints(text: str | Sequence[str] | None) -> list[str]:
     return items
 
 
-def jc_report(jc: Any) -> dict[str, Any]:
-    """What the summary keeps of one JC (the keys of the lockstep summary's joint_controllers, plus more)."""
-    return {"state": jc.state.name, "faults": int(jc.faults), "clock_drift_ppm": jc.config.clock_drift_ppm,
-            "accepted": jc.stats.accepted, "rejected": dict(jc.stats.rejected),
-            "rejections": dict(jc.codec.rejections), "filtered": jc.stats.filtered,
-            "transitions": [[t, a.name, b.name, cause] for t, a, b, cause in jc.stats.transitions]}
-
-
 def host_joints(joints: Sequence[str], block: WireBlock, now_ns: NowFn, configs: dict[str, Any], *,
                 db: Any = None, offset_ns: int = JC_OFFSET_NS) -> Hosted:
     """JCs for ``joints`` with their `JCConfig`s (``configs[node]``), each driving its joint's shared-memory wire."""
@@ -142,20 +135,6 @@ def host_plant(system: Any, cfg: Any, block: WireBlock, follow: Sequence[str] = 
     return hosted
 
 
-def planner_report(planner: Any) -> dict[str, Any]:
-    """What the summary keeps of the planner."""
-    ps = planner.stats
-    return {"captured_ns": dict(planner.captured), "done": bool(planner.done), "cycles": ps.cycles,
-            "planned": ps.planned, "prepared_used": ps.prepared_used,
-            "estimates_prepared_used": ps.estimates_prepared_used, "stale_inputs": dict(ps.stale),
-            "missing_inputs": dict(ps.missing),
-            "max_input_age_ms": {k: float(v) for k, v in ps.max_age_ms.items()},
-            "min_singular_value": {k: float(v) for k, v in ps.sigma_min.items()},
-            "final_errors": {k: [float(e[0]), float(e[1])] for k, e in ps.last_errors.items()},
-            "rate_limited": dict(ps.rate_limited), "jc_resets": dict(getattr(ps, "resets", {})),
-            "rejections": dict(planner.codec.rejections)}
-
-
 class PlannerJobs:
     """Wall-clock timing of the planner's two jobs per cycle: SYNC at t_k and the commands at t_k + compute."""
 
@@ -203,15 +182,7 @@ def host_sensors(system: Any, block: WireBlock, now_ns: NowFn) -> Hosted:
     hosted.components += [(n, {"offset_ns": SENSORS_OFFSET_NS}) for n in nodes]
 
     def report(_out: Path | None) -> dict[str, Any]:
-        rep: dict[str, Any] = {n.name: {"rejections": dict(n.codec.rejections)} for n in nodes}
-        for cam in system.cameras.values():
-            rep[cam.name]["sent"] = cam.sent
-        rep["RWC"].update(torque_min=system.rwc.torque_min, torque_max=system.rwc.torque_max,
-                          watchdog_fault=system.rwc.watchdog_fault)
-        for eec in system.eecs.values():
-            rep[eec.name]["closed_at_ns"] = eec.closed_at_ns
-        rep["state-mirror"] = {"updates": mirror.updates}
-        return rep
+        return {**sensor_reports(system), "state-mirror": {"updates": mirror.updates}}
 
     hosted.reporters.append(report)
     return hosted

@@ -1,15 +1,14 @@
-"""The summary of a real-time run: the lockstep run's `--json` schema from the node reports, plus ``timing``.
+"""The summary of a real-time run: `dualarm_hil.system.run_summary.build_summary` of its processes' reports,
+plus ``bus`` (the real bus) and ``timing``.
 
-The keys are those of `dualarm_hil.system.lockstep_run.summarise` (a test compares the two key sets), computed
-with the same functions of `dualarm_hil.system.summary` from the plant's trajectories; what the lockstep run
-reads off its in-process objects comes here from each process's report. ``timing`` adds the real-time figures:
-per node loop lateness and overruns, the planner's deadlines, each process's exit.
+The lockstep run builds its summary with the same function from its components' reports, so the two share one
+schema and one set of rules. ``timing`` adds the real-time figures: per node loop lateness and overruns, the
+planner's deadlines, each process's exit.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -17,7 +16,8 @@ from numpy.typing import NDArray
 
 from dualarm_hil.executors.timing import percentile
 from dualarm_hil.robot.params import Limits
-from dualarm_hil.system.summary import base_disturbance, momentum_drift, true_pose_from_table, wheel_torque_range
+from dualarm_hil.system.run_summary import RunSummary, build_summary
+from dualarm_hil.system.summary import true_pose_from_table
 
 Array = NDArray[np.float64]
 #: A planner cycle misses its deadline when SYNC leaves more than SYNC_DEADLINE_NS after the cycle start, or the
@@ -107,72 +107,16 @@ def loop_targets(jcs: dict[str, Any], deadlines: dict[str, Any]) -> dict[str, bo
             "planner_deadlines": deadlines["missed"] == 0 if has_planner else None}
 
 
-def safe_hold_of(jcs: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """SAFE_HOLD entries, their causes and the JCs still in it, by the lockstep run's own rule, from JC reports."""
-    from dualarm_hil.system.lockstep_run import safe_hold_summary
-
-    def state(name: str) -> SimpleNamespace:
-        return SimpleNamespace(name=name)
-
-    joints = [SimpleNamespace(name=name, state=state(rep["state"]),
-                              stats=SimpleNamespace(transitions=[(t, state(a), state(b), cause)
-                                                                 for t, a, b, cause in rep.get("transitions", [])]))
-              for name, rep in jcs.items()]
-    return safe_hold_summary(SimpleNamespace(joints=joints))  # type: ignore[arg-type]
-
-
 def realtime_summary(cfg: Any, reports: dict[str, dict[str, Any]], table: Array, *, status: str, error: str | None,
-                     wall_s: float, timing: dict[str, Any], bus: dict[str, Any]) -> dict[str, Any]:
-    """The summary object of a real-time run (the lockstep keys, ``bus`` for the real bus, and ``timing``)."""
+                     wall_s: float, timing: dict[str, Any], bus: dict[str, Any]) -> RunSummary:
+    """The summary of a real-time run: `build_summary` of its processes' reports, with ``bus`` and ``timing``."""
     nodes = nodes_of(reports)
-    planner = nodes.get("PLANNER", {})
-    captures = {k: v / 1e9 for k, v in planner.get("captured_ns", {}).items()}
-    mission = ("a", "b") if cfg.case == "dual" else ("a",)
-    captured = bool(planner.get("done")) and all(k in captures for k in mission)
-    capture_time = max(captures.values()) if captured else None
+    captures = {k: v / 1e9 for k, v in nodes.get("PLANNER", {}).get("captured_ns", {}).items()}
     t_ns = max([rep.get("t_ns", 0) for rep in reports.values()] + [nodes.get("plant", {}).get("t_ns", 0)])
-    sim_time = t_ns / 1e9
-    rejected: dict[str, int] = {}
-    for name, rep in nodes.items():
-        for reason, n in (rep.get("rejections") or {}).items():
-            if name != "plant":
-                rejected[reason] = rejected.get(reason, 0) + n
-    jcs = {name: rep for name, rep in sorted(nodes.items()) if name.startswith("JC_")}
-    rwc = nodes.get("RWC", {})
-    sent = sum(rep.get("frames_sent", 0) for rep in reports.values())
-    return {
-        "case": cfg.case,
-        "status": status,
-        "error": error,
-        "captured": captured,
-        "capture_time_s": capture_time,
-        "capture_time_by_arm_s": captures,
-        "true_pose_at_close": (closes := true_pose_from_table(table, captures, Limits())),
-        "captured_in_box": captured and bool(closes) and all(c["in_box"] for c in closes.values()),
-        "sim_time_s": sim_time,
-        "wall_time_s": wall_s,
-        "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
-        **base_disturbance(table, capture_time),
-        "rw_torque_nm": None if cfg.case != "balance" or not rwc else [rwc["torque_min"], rwc["torque_max"]],
-        "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
-        "momentum_drift": momentum_drift(table),
-        "frames": {"sent": sent, "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
-                   "lost": bus.get("lost", 0)},
-        "final_errors": {k: {"position_m": e[0], "orientation": e[1]}
-                         for k, e in planner.get("final_errors", {}).items()},
-        "planner": {"cycles": planner.get("cycles", 0), "planned": planner.get("planned", 0),
-                    "prepared_used": planner.get("prepared_used", 0),
-                    "estimates_prepared_used": planner.get("estimates_prepared_used", 0),
-                    "stale_inputs": planner.get("stale_inputs", {}),
-                    "missing_inputs": planner.get("missing_inputs", {}),
-                    "max_input_age_ms": planner.get("max_input_age_ms", {}),
-                    "min_singular_value": planner.get("min_singular_value", {}),
-                    "jc_resets": planner.get("jc_resets", {})},
-        "joint_controllers": {name: {"state": rep["state"], "faults": rep["faults"],
-                                     "clock_drift_ppm": rep["clock_drift_ppm"], "accepted": rep["accepted"],
-                                     "rejected": rep["rejected"]} for name, rep in jcs.items()},
-        **safe_hold_of(jcs),
-        "config": cfg.as_dict(),
-        "bus": bus,
-        "timing": timing,
-    }
+    summary = build_summary(cfg, nodes, table, t_ns=t_ns, wall_s=wall_s,
+                            frames_sent=sum(rep.get("frames_sent", 0) for rep in reports.values()),
+                            lost=bus.get("lost", 0), status=status, error=error,
+                            true_pose_at_close=true_pose_from_table(table, captures, Limits()))
+    summary["bus"] = bus
+    summary["timing"] = timing
+    return summary

@@ -20,6 +20,11 @@ Case = Literal["dual", "balance"]
 ARMS: tuple[str, str] = ("a", "b")
 
 
+def mission_arms(case: str) -> tuple[str, ...]:
+    """The arms that capture a handle: both in case dual, arm-a in case balance (arm-b balances, Sect. 3.2)."""
+    return ARMS if case == "dual" else ("a",)
+
+
 def inertia_tensor(ixx: float, iyy: float, izz: float, iyx: float, izx: float, izy: float) -> Mat3:
     """Table II's six numbers as a symmetric tensor: I_yx, I_zx, I_zy are the tensor's off-diagonal entries.
 

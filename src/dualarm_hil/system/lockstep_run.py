@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -20,19 +19,13 @@ from dualarm_hil.bus.channel_log import DEFAULT_CHANNEL_NAME, LogTarget, TeeList
 from dualarm_hil.executors.lockstep import LockstepExecutor
 from dualarm_hil.system.assembly import System, build_system
 from dualarm_hil.system.config import RunConfig
-from dualarm_hil.system.recorder import COLUMNS, Recorder
-from dualarm_hil.system.summary import (
-    base_disturbance,
-    bus_summary,
-    momentum_drift,
-    true_pose_at_close,
-    wheel_torque_range,
-)
+from dualarm_hil.system.recorder import Recorder
+from dualarm_hil.system.reports import node_reports
+from dualarm_hil.system.run_summary import SETTLE_NS, build_summary, write_run_folder
+from dualarm_hil.system.summary import bus_summary, true_pose_at_close
 
 Array = NDArray[np.float64]
 ProgressFn = Callable[[float, float], None]
-#: Virtual time the run goes on after the last capture decision, so the gripper closes and is recorded.
-SETTLE_NS = 20_000_000
 
 
 @dataclass
@@ -116,87 +109,12 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     wall = time.perf_counter() - wall0
     recorder.step(ex.now_ns, [])
     table = recorder.table()
-    summary = summarise(cfg, system, table, ex.now_ns, wall, frames_sent, status, error)
-    summary["bus"] = bus_summary(cfg, channel, system, ex.now_ns)
-    summary["frames"]["lost"] = summary["bus"].get("lost", 0)
+    bus = bus_summary(cfg, channel, system, ex.now_ns)
+    summary = build_summary(cfg, node_reports(system), table, t_ns=ex.now_ns, wall_s=wall, frames_sent=frames_sent,
+                            lost=bus.get("lost", 0), status=status, error=error,
+                            true_pose_at_close=true_pose_at_close(system.plant, system.robot.limits))
+    summary["bus"] = bus
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:
-        result.files = write_run_folder(out_dir, result, plots=plots)
+        result.files = write_run_folder(out_dir, summary, table, plots=plots)
     return result
-
-
-def summarise(cfg: RunConfig, system: System, table: Array, t_ns: int, wall_s: float, frames_sent: int | None,
-              status: str, error: str | None) -> dict[str, Any]:
-    """The run's summary object (the `--json` schema of `dualarm-hil run`)."""
-    planner = system.planner
-    captures = {k: v / 1e9 for k, v in planner.captured.items()}
-    captured = planner.done
-    capture_time = max(captures.values()) if captured else None
-    sim_time = t_ns / 1e9
-    ps = planner.stats
-    summary: dict[str, Any] = {
-        "case": cfg.case,
-        "status": status,
-        "error": error,
-        "captured": captured,
-        "capture_time_s": capture_time,
-        "capture_time_by_arm_s": captures,
-        "true_pose_at_close": (closes := true_pose_at_close(system.plant, system.robot.limits)),
-        "captured_in_box": captured and all(c["in_box"] for c in closes.values()),
-        "sim_time_s": sim_time,
-        "wall_time_s": wall_s,
-        "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
-        **base_disturbance(table, capture_time),
-        "rw_torque_nm": None if cfg.case != "balance" else [system.rwc.torque_min, system.rwc.torque_max],
-        "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
-        "momentum_drift": momentum_drift(table),
-        "frames": {"sent": frames_sent, "rejected": sum(system.rejected_frames().values()),
-                   "rejected_by_reason": system.rejected_frames()},
-        "final_errors": {k: {"position_m": e[0], "orientation": e[1]} for k, e in ps.last_errors.items()},
-        "planner": {"cycles": ps.cycles, "planned": ps.planned, "prepared_used": ps.prepared_used,
-                    "estimates_prepared_used": ps.estimates_prepared_used,
-                    "stale_inputs": dict(ps.stale),
-                    "missing_inputs": dict(ps.missing), "max_input_age_ms": ps.max_age_ms,
-                    "min_singular_value": ps.sigma_min, "jc_resets": dict(getattr(ps, "resets", {}))},
-        "joint_controllers": {jc.name: {"state": jc.state.name, "faults": int(jc.faults),
-                                        "clock_drift_ppm": jc.config.clock_drift_ppm,
-                                        "accepted": jc.stats.accepted, "rejected": dict(jc.stats.rejected)}
-                              for jc in system.joints},
-        **safe_hold_summary(system),
-        "config": cfg.as_dict(),
-    }
-    return summary
-
-
-def safe_hold_summary(system: System) -> dict[str, Any]:
-    """How often JCs entered SAFE_HOLD over the run and why, and how many are in it at the end."""
-    causes: dict[str, int] = {}
-    entries = 0
-    for jc in system.joints:
-        for _t, _old, new, cause in jc.stats.transitions:
-            if new.name == "SAFE_HOLD":
-                entries += 1
-                key = "consecutive E2E failures" if "E2E" in cause else \
-                    "consecutive rejected setpoints" if "setpoints" in cause else cause
-                causes[key] = causes.get(key, 0) + 1
-    return {"jc_safe_hold": entries, "jc_safe_hold_causes": causes,
-            "jc_safe_hold_at_end": [jc.name for jc in system.joints if jc.state.name == "SAFE_HOLD"]}
-
-
-def write_run_folder(out: Path, result: RunResult, *, plots: bool = True) -> list[Path]:
-    """summary.json, trajectories.csv (columns in docs/run-output.md), and the PNG plots; bus.log is already there."""
-    files = []
-    traj = out / "trajectories.csv"
-    np.savetxt(traj, result.table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
-    files.append(traj)
-    summary_path = out / "summary.json"
-    if plots and len(result.table) > 1:
-        from dualarm_hil.system.plots import write_plots
-
-        files += write_plots(result.table, out, result.summary["case"], result.summary["capture_time_by_arm_s"])
-    summary_path.write_text(json.dumps(result.summary, indent=2) + "\n")
-    files.append(summary_path)
-    log = out / "bus.log"
-    if log.exists():
-        files.append(log)
-    return files

@@ -1,0 +1,177 @@
+"""One run, one summary: built by one function from the nodes' reports, written by one run-folder writer.
+
+Both executors end here. A lockstep run hands `build_summary` its components' reports (`system.reports`), a
+real-time run the reports its node processes wrote; the trajectories table, the time reached and how the run
+ended come from the executor. The result is the `--json` object of `dualarm-hil run` and `summary.json`
+(docs/run-output.md); a real-time run adds ``bus`` (the real bus) and ``timing`` to it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, TypedDict
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dualarm_hil.robot.params import mission_arms
+from dualarm_hil.system.recorder import COLUMNS
+from dualarm_hil.system.summary import base_disturbance, momentum_drift, wheel_torque_range
+
+Array = NDArray[np.float64]
+#: A run ends this long after its last gripper closed (both executors), so the close shows in the trajectories.
+SETTLE_NS = 20_000_000
+
+
+class RunSummary(TypedDict, total=False):
+    """The summary's keys (docs/run-output.md has their meanings); ``bus`` and ``timing`` are added by the
+    executor's pipeline, ``capture_source`` and ``notes`` only where they apply."""
+
+    case: str
+    status: str
+    error: str | None
+    captured: bool
+    capture_time_s: float | None
+    capture_time_by_arm_s: dict[str, float]
+    true_pose_at_close: dict[str, Any]
+    captured_in_box: bool
+    sim_time_s: float
+    wall_time_s: float
+    real_time_factor: float | None
+    base_position_change_m: list[float] | None
+    base_attitude_change_deg: list[float] | None
+    max_base_position_deviation_m: float | None
+    max_base_attitude_deviation_deg: float | None
+    rw_torque_nm: list[float] | None
+    rw_torque_sampled_nm: list[float] | None
+    momentum_drift: dict[str, float | None]
+    frames: dict[str, Any]
+    final_errors: dict[str, dict[str, float]]
+    planner: dict[str, Any]
+    joint_controllers: dict[str, dict[str, Any]]
+    jc_safe_hold: int
+    jc_safe_hold_causes: dict[str, int]
+    jc_safe_hold_at_end: list[str]
+    config: dict[str, Any]
+    bus: dict[str, Any]
+    timing: dict[str, Any]
+    capture_source: str
+    notes: list[str]
+
+
+def safe_hold_summary(jcs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """How often JCs entered SAFE_HOLD over the run and why, and which are in it at the end (from JC reports)."""
+    causes: dict[str, int] = {}
+    entries = 0
+    for rep in jcs.values():
+        for _t, _old, new, cause in rep.get("transitions", []):
+            if new == "SAFE_HOLD":
+                entries += 1
+                key = "consecutive E2E failures" if "E2E" in cause else \
+                    "consecutive rejected setpoints" if "setpoints" in cause else cause
+                causes[key] = causes.get(key, 0) + 1
+    return {"jc_safe_hold": entries, "jc_safe_hold_causes": causes,
+            "jc_safe_hold_at_end": [name for name, rep in jcs.items() if rep["state"] == "SAFE_HOLD"]}
+
+
+def rejected_by_reason(nodes: dict[str, dict[str, Any]]) -> dict[str, int]:
+    """Frames the nodes' codecs rejected, by reason, summed over the nodes (the plant has no codec)."""
+    total: dict[str, int] = {}
+    for name, rep in nodes.items():
+        if name == "plant":
+            continue
+        for reason, n in (rep.get("rejections") or {}).items():
+            total[str(reason)] = total.get(str(reason), 0) + n
+    return total
+
+
+def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t_ns: int, wall_s: float,
+                  frames_sent: int | None, lost: int, status: str, error: str | None,
+                  true_pose_at_close: dict[str, Any]) -> RunSummary:
+    """The summary of a run from its nodes' reports (by node name) and its trajectories ``table``.
+
+    ``true_pose_at_close`` is the true handle pose at each close: the lockstep plant records it exactly, a
+    real-time run reads it off the table (`system.summary.true_pose_from_table`).
+    """
+    planner = nodes.get("PLANNER", {})
+    captures = {k: v / 1e9 for k, v in planner.get("captured_ns", {}).items()}
+    captured = bool(planner.get("done")) and all(k in captures for k in mission_arms(cfg.case))
+    capture_time = max(captures.values()) if captured else None
+    sim_time = t_ns / 1e9
+    rejected = rejected_by_reason(nodes)
+    jcs = {name: rep for name, rep in sorted(nodes.items()) if name.startswith("JC_")}
+    rwc = nodes.get("RWC", {})
+    return {
+        "case": cfg.case,
+        "status": status,
+        "error": error,
+        "captured": captured,
+        "capture_time_s": capture_time,
+        "capture_time_by_arm_s": captures,
+        "true_pose_at_close": true_pose_at_close,
+        "captured_in_box": captured and bool(true_pose_at_close)
+        and all(c["in_box"] for c in true_pose_at_close.values()),
+        "sim_time_s": sim_time,
+        "wall_time_s": wall_s,
+        "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
+        **base_disturbance(table, capture_time),  # type: ignore[typeddict-item]
+        "rw_torque_nm": None if cfg.case != "balance" or not rwc else [rwc["torque_min"], rwc["torque_max"]],
+        "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
+        "momentum_drift": momentum_drift(table),
+        "frames": {"sent": frames_sent, "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
+                   "lost": lost},
+        "final_errors": {k: {"position_m": e[0], "orientation": e[1]}
+                         for k, e in planner.get("final_errors", {}).items()},
+        "planner": {"cycles": planner.get("cycles", 0), "planned": planner.get("planned", 0),
+                    "prepared_used": planner.get("prepared_used", 0),
+                    "estimates_prepared_used": planner.get("estimates_prepared_used", 0),
+                    "stale_inputs": planner.get("stale_inputs", {}),
+                    "missing_inputs": planner.get("missing_inputs", {}),
+                    "max_input_age_ms": planner.get("max_input_age_ms", {}),
+                    "min_singular_value": planner.get("min_singular_value", {}),
+                    "jc_resets": planner.get("jc_resets", {})},
+        "joint_controllers": {name: {"state": rep["state"], "faults": rep["faults"],
+                                     "clock_drift_ppm": rep["clock_drift_ppm"], "accepted": rep["accepted"],
+                                     "rejected": rep["rejected"]} for name, rep in jcs.items()},
+        **safe_hold_summary(jcs),  # type: ignore[typeddict-item]
+        "config": cfg.as_dict(),
+    }
+
+
+def _plain(obj: Any) -> Any:
+    """JSON fallback for numpy scalars and other odd values."""
+    item = getattr(obj, "item", None)
+    return item() if callable(item) else str(obj)
+
+
+def summary_json(summary: RunSummary | dict[str, Any]) -> str:
+    """The summary as the JSON `summary.json` holds and `run --json` prints."""
+    return json.dumps(summary, indent=2, default=_plain)
+
+
+def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Array, *,
+                     plots: bool = True) -> list[Path]:
+    """trajectories.csv, the PNG plots and summary.json (columns and files in docs/run-output.md), written next
+    to what the run left there already (bus.log, and a real-time run's bus.blf, nodes/ and logs/).
+
+    summary.json is written last and atomically, so a reader never finds half of it; a plot that fails is named
+    in the summary's ``notes`` rather than losing the rest."""
+    files = []
+    traj = out / "trajectories.csv"
+    np.savetxt(traj, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
+    files.append(traj)
+    if plots and len(table) > 1:
+        try:
+            from dualarm_hil.system.plots import write_plots
+
+            files += write_plots(table, out, summary["case"], summary["capture_time_by_arm_s"])
+        except Exception as exc:  # plots are a convenience: the summary says why they are missing
+            summary.setdefault("notes", []).append(f"plots failed: {type(exc).__name__}: {exc}")
+    path = out / "summary.json"
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(summary_json(summary) + "\n")
+    tmp.replace(path)
+    files.append(path)
+    files += [p for p in (out / "bus.log", out / "bus.blf") if p.exists()]
+    return files
