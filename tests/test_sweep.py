@@ -178,46 +178,59 @@ def test_csv_rows_are_on_disk_before_the_sweep_ends(tmp_path):
     assert on_disk == [1, 2] and len(outcome.rows) == 2
 
 
-def marked_workers(mark: str) -> dict[int, float]:
-    """The live spawned worker processes whose environment holds ``mark``, with the CPU seconds each has used."""
-    found = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            if mark.encode() not in (d / "environ").read_bytes().split(b"\0"):
-                continue
-            if b"spawn_main" not in (d / "cmdline").read_bytes():
-                continue
-            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[0] != "Z":  # a zombie has ended
-            found[int(d.name)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return found
+STAND_IN = """# Runs that never end, for the sweep's Ctrl-C test: each says it started, then sleeps.
+import os, time
+from pathlib import Path
+
+from dualarm_hil.sweep.rows import run_point
+
+
+def endless_run(point):
+    if point.config is None:  # an invalid point: its row at once, as the real run gives it
+        return run_point(point)
+    Path(os.environ["SWEEP_STAND_IN_DIR"], f"started-{os.getpid()}").write_text(str(point.index))
+    time.sleep(3600)
+"""
+
+SWEEP_WITH_ENDLESS_RUNS = """import sys
+sys.path.insert(0, sys.argv[1])
+import stand_in
+from dualarm_hil.sweep import backends
+backends.run_point = stand_in.endless_run  # the workers get it by reference: they import stand_in too
+from dualarm_hil.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def alive(pid: int) -> bool:
+    """True while the process exists and has not ended (a zombie has)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 @pytest.mark.timing
 def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_path):
-    """cycle_hz 3 is invalid (its row is written at once); the runs at 4 and 5 Hz have gains too low to capture
-    in their hour of simulated time (many minutes of wall time), and are cut short. Load-proof: the test waits
-    for the workers to be inside their captures (CPU time used), and a sweep that waited for them instead of
-    ending them could not end within the 240 s given, however loaded the machine."""
+    """cycle_hz 3 is invalid (its row is written at once); the runs at 4 and 5 Hz never end (a stand-in run that
+    sleeps for an hour) and are cut short. Load-proof: the test waits for both workers to say they started, and
+    a sweep that waited for its runs instead of ending them could not end within the 240 s given."""
+    (tmp_path / "stand_in.py").write_text(STAND_IN)
+    started = tmp_path / "started"
+    started.mkdir()
     out = tmp_path / "sweep"
-    mark = f"DUALARM_TEST_SWEEP={os.getpid()}-{time.monotonic_ns()}"
-    argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--t-max", "3600", "--set", "k_position=1e-6",
-            "--set", "k_orientation=1e-6", "--workers", "2", "--no-plots", "--out", str(out)]
-    env = {**os.environ, mark.split("=")[0]: mark.split("=")[1]}
-    proc = subprocess.Popen([sys.executable, "-m", "dualarm_hil", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env)
+    argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--workers", "2", "--no-plots", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-c", SWEEP_WITH_ENDLESS_RUNS, str(tmp_path), *argv],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "SWEEP_STAND_IN_DIR": str(started)})
     try:
         deadline = time.monotonic() + 240  # only so that a broken sweep cannot hang the suite
         while time.monotonic() < deadline and not (
-                (out / "sweep.csv").exists() and len(read_csv(out / "sweep.csv")) >= 1
-                and len([s for s in marked_workers(mark).values() if s >= 3.0]) >= 2):
-            time.sleep(0.1)  # two workers past their imports and build: their captures are running
-        running = marked_workers(mark)
-        assert len([s for s in running.values() if s >= 3.0]) >= 2, running
+                len(list(started.iterdir())) == 2 and (out / "sweep.csv").exists()
+                and len(read_csv(out / "sweep.csv")) >= 1):
+            time.sleep(0.05)
+        workers = [int(f.name.split("-")[1]) for f in started.iterdir()]
+        assert len(workers) == 2 and all(alive(pid) for pid in workers), workers
         proc.send_signal(signal.SIGINT)
         stdout, _ = proc.communicate(timeout=240)
     finally:
@@ -228,7 +241,7 @@ def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_p
     assert [r["value"] for r in kept] == ["3"] and kept[0]["status"] == "invalid"
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["interrupted"] is True and meta["completed"] == 1
-    assert marked_workers(mark) == {}  # the workers were ended with the sweep, none outlives it
+    assert not any(alive(pid) for pid in workers)  # ended with the sweep: none outlives it
 
 
 # --- the CLI ----------------------------------------------------------------------------------------------------
