@@ -160,8 +160,6 @@ def test_camera_sends_after_its_latency_with_the_age_since_the_sampled_state() -
     assert [f.timestamp for f in frames] == [1.020, 1.020]
 
 
-@pytest.mark.xfail(strict=True, reason="bug: CameraNode clips an Age over 8.191 s and still sends Valid=1; "
-                                       "docs/protocol.md says such a camera sends Valid=0 rather than a saturated age")
 def test_camera_measurement_older_than_the_age_range_is_sent_invalid() -> None:
     node, cam = camera_node("a")
     cam.push([0.1, 0.0, 0.0], [0.0, 0.0, 0.0], t_ns=0)  # a state 10 s old at the SYNC
@@ -193,8 +191,6 @@ def test_gnc_rates_inside_the_dbc_range_are_sent_valid() -> None:
     assert rate["Valid"] == 1
 
 
-@pytest.mark.xfail(strict=True, reason="bug: GncNode always sends Valid=1, also for a rate it clipped to the DBC "
-                                       "range (SyncSampledNode's contract: invalid where the frame has a Valid bit)")
 def test_gnc_rate_clipped_to_the_dbc_range_is_sent_invalid() -> None:
     rate = gnc_sample([0.0, 0.0, 0.0], [0.35, 0.0, 0.0])["GNC_RATE"]
     assert rate["Valid"] == 0
@@ -210,3 +206,11 @@ def test_gnc_seq_counts_mod_16_in_both_frames() -> None:
         out = decode(node.step(t + GNC_LATENCY, []))
         seqs.append((int(out["GNC_ATT"]["Seq"]), int(out["GNC_RATE"]["Seq"])))
     assert seqs == [(k % 16, k % 16) for k in range(17)]
+
+
+def test_gnc_pitch_outside_the_dbc_range_is_sent_clipped_and_invalid_and_inside_it_valid() -> None:
+    # pitch 1.6 rad > the DBC's 1.5708: sent as 1.5708 with Valid=0; 1.5 rad is inside: Valid=1
+    outside = gnc_sample([0.0, 1.6, 0.0], [0.0, 0.0, 0.0])["GNC_ATT"]
+    assert outside["Pitch"] == pytest.approx(1.5708, abs=1e-5) and outside["Valid"] == 0
+    inside = gnc_sample([0.0, 1.5, 0.0], [0.0, 0.0, 0.0])["GNC_ATT"]
+    assert inside["Pitch"] == pytest.approx(1.5, abs=1e-5) and inside["Valid"] == 1

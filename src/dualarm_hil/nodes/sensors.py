@@ -52,6 +52,11 @@ class SyncSampledNode(NodeBase):
         lo, hi = self.codec.spec(message).range_of(signal)
         return float(min(max(value, lo), hi))
 
+    def clip_all(self, message: str, values: dict[str, float]) -> tuple[dict[str, float], bool]:
+        """Every value limited to its signal's DBC range, and whether all of them were inside it (the Valid bit)."""
+        clipped = {name: self.clip(message, name, v) for name, v in values.items()}
+        return clipped, all(abs(clipped[name] - v) < 1e-12 for name, v in values.items())
+
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
         """Sample on SYNC, send when the processing latency has elapsed."""
         if not rx and (not self._pending or self._pending[0][0] > t_ns) and t_ns < self._next_heartbeat_ns:
@@ -88,11 +93,11 @@ class CameraNode(SyncSampledNode):
         """CAM_k_POS and CAM_k_ATT of one measurement (the same Seq pairs them)."""
         p, e = reading.position_m, reading.euler_zyx_rad  # type: ignore[attr-defined]
         pos, att, c = self._pos, self._att, self.clip
-        clipped = [c(pos, f"RelPos{a}", v) for a, v in zip("XYZ", p, strict=True)]
-        valid = all(abs(a - b) < 1e-12 for a, b in zip(clipped, p, strict=True))
+        # a position outside the DBC range, or a measurement older than the Age range, is sent with Valid=0
+        # (docs/protocol.md): the planner must not take a saturated value for a measured one
+        values, valid = self.clip_all(pos, {"RelPosX": p[0], "RelPosY": p[1], "RelPosZ": p[2], "Age": age_s})
         return [
-            self.codec.encode(pos, {"RelPosX": clipped[0], "RelPosY": clipped[1], "RelPosZ": clipped[2], "Seq": seq,
-                                    "Valid": int(valid), "Age": c(pos, "Age", age_s)}, timestamp=t_s),
+            self.codec.encode(pos, {**values, "Seq": seq, "Valid": int(valid)}, timestamp=t_s),
             self.codec.encode(att, {"RelYaw": c(att, "RelYaw", _wrap(e[0])), "RelPitch": c(att, "RelPitch", e[1]),
                                     "RelRoll": c(att, "RelRoll", _wrap(e[2])), "Seq": seq,
                                     "Age": c(att, "Age", age_s)}, timestamp=t_s),
@@ -115,12 +120,12 @@ class GncNode(SyncSampledNode):
     def frames(self, reading: object, seq: int, age_s: float, t_s: float) -> list[can.Message]:
         """GNC_ATT and GNC_RATE of one sample."""
         att, rate = reading  # type: ignore[misc]
-        e, w, c = att.euler_zyx_rad, rate.body_rate_rad_s, self.clip
+        e, w = att.euler_zyx_rad, rate.body_rate_rad_s
+        # yaw and roll are wrapped into their range; a pitch or a rate outside the DBC range is sent clipped,
+        # with Valid=0
+        angles, att_ok = self.clip_all("GNC_ATT", {"Yaw": _wrap(e[0]), "Pitch": e[1], "Roll": _wrap(e[2])})
+        rates, rate_ok = self.clip_all("GNC_RATE", {"RateX": w[0], "RateY": w[1], "RateZ": w[2]})
         return [
-            self.codec.encode("GNC_ATT", {"Yaw": c("GNC_ATT", "Yaw", _wrap(e[0])), "Pitch": c("GNC_ATT", "Pitch", e[1]),
-                                          "Roll": c("GNC_ATT", "Roll", _wrap(e[2])), "Valid": 1, "Seq": seq},
-                              timestamp=t_s),
-            self.codec.encode("GNC_RATE", {"RateX": c("GNC_RATE", "RateX", w[0]), "RateY": c("GNC_RATE", "RateY", w[1]),
-                                           "RateZ": c("GNC_RATE", "RateZ", w[2]), "Valid": 1, "Seq": seq},
-                              timestamp=t_s),
+            self.codec.encode("GNC_ATT", {**angles, "Valid": int(att_ok), "Seq": seq}, timestamp=t_s),
+            self.codec.encode("GNC_RATE", {**rates, "Valid": int(rate_ok), "Seq": seq}, timestamp=t_s),
         ]
