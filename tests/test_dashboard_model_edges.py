@@ -60,14 +60,14 @@ def test_a_cycle_counter_wrapping_at_24_bits_counts_no_lost_sync_and_the_rate_re
     assert int(view.sync["CycleCounter"]) == 1 and view.decoded == 5
 
 
-def test_a_late_sync_with_a_lower_counter_restarts_the_rate_measurement_and_is_shown(codec: Codec) -> None:
+def test_a_late_sync_with_a_lower_counter_is_shown_and_keeps_the_rate(codec: Codec) -> None:
     m = DashboardModel(codec)
     m.absorb(sync(codec, 3, 0.75))
     m.absorb(sync(codec, 4, 1.0))
     assert m.view().planner_rate_hz == pytest.approx(4.0)
     m.absorb(sync(codec, 3, 0.75))  # SYNC 3 again, stamped 0.75 s, arriving after SYNC 4 (a merged log)
     view = m.view()
-    assert view.planner_rate_hz is None and view.sync_gaps == 0
+    assert view.planner_rate_hz == pytest.approx(4.0) and view.sync_gaps == 0  # not a restart
     assert int(view.sync["CycleCounter"]) == 3 and view.sync.age == pytest.approx(0.25)  # the last received
     assert view.now == 1.0  # "now" is the newest timestamp seen: it does not go back with the late frame
 
@@ -149,3 +149,39 @@ def test_a_late_frame_inside_the_statistics_window_counts_in_the_bus_rates(codec
     assert bus.by_id == {codec.frame_id("JC_TLM_B2"): 1.0, late.arbitration_id: 1.0}
     assert bus.families == (("JC_TLM_*", 2, 2.0),)  # one family: 2 IDs, 2 frames in the 1 s window
     assert m.view(2.0).bus.frames_per_s == 0.0  # window (1, 2]: both have left it
+
+
+def test_reordered_syncs_count_no_gap_and_a_late_one_takes_its_gap_back(codec: Codec) -> None:
+    m = DashboardModel(codec)
+    for k, t in ((3, 0.75), (4, 1.0), (3, 0.75), (5, 1.25)):  # a late 3 between 4 and 5: nothing was lost
+        m.absorb(sync(codec, k, t))
+    assert m.view().sync_gaps == 0
+    m = DashboardModel(codec)
+    m.absorb(sync(codec, 3, 0.75))
+    m.absorb(sync(codec, 5, 1.25))
+    assert m.view().sync_gaps == 1  # 4 missing so far
+    m.absorb(sync(codec, 4, 1.0))  # ... it was only late
+    m.absorb(sync(codec, 6, 1.5))
+    view = m.view()
+    assert view.sync_gaps == 0 and view.planner_rate_hz == pytest.approx(4.0)  # (6 − 3) / (1.5 − 0.75)
+
+
+def test_a_sync_lost_at_the_24_bit_wrap_is_counted(codec: Codec) -> None:
+    m = DashboardModel(codec)
+    for i, k in enumerate((COUNTER_WRAP - 2, COUNTER_WRAP - 1)):
+        m.absorb(sync(codec, k, 0.25 * i))
+    m.absorb(sync(codec, 1, 0.75))  # 0 lost across the wrap: a step of +2 modulo 2²⁴
+    view = m.view()
+    assert view.sync_gaps == 1 and view.planner_rate_hz == pytest.approx(4.0)  # 3 cycles in 0.75 s
+
+
+def test_a_late_frame_older_than_the_statistics_window_leaves_it_with_its_own_time(codec: Codec) -> None:
+    m = DashboardModel(codec)
+    m.absorb(tlm(codec, "B2", 2.0, 0.5))
+    m.absorb(tlm(codec, "A1", 0.5, 0.1))  # stamped 0.5 s, received after the 2.0 s frame
+    assert m.view(2.0).bus.frames_per_s == 1.0  # window (1, 2]: the late frame is outside it
+    m = DashboardModel(codec)
+    m.absorb(tlm(codec, "B2", 1.2, 0.5))
+    m.absorb(tlm(codec, "A1", 0.5, 0.1))  # inside the window (0.2, 1.2] when it came
+    assert m.view(1.2).bus.frames_per_s == 2.0
+    assert m.view(1.6).bus.frames_per_s == 1.0  # (0.6, 1.6]: the 0.5 s frame has left, the 1.2 s one stays

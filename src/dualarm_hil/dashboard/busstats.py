@@ -47,14 +47,26 @@ class WindowStats:
         self.bits = 0
 
     def add(self, t: float, frame_id: int, family: str, bits: int) -> None:
-        """Count one frame (and drop those that fell out of the window ending at ``t``)."""
-        self._frames.append((t, frame_id, family, bits))
-        self.by_id[frame_id] += 1
-        self.by_family[family] += 1
+        """Count one frame (and drop those that fell out of the window ending at ``t``).
+
+        The window stays in timestamp order: a late frame (older than the newest) goes in its place, so that it
+        leaves the window when its own time does; one already older than the window is not counted at all."""
+        frames = self._frames
         ids = self.family_ids.get(family)
         if ids is None:
             ids = self.family_ids[family] = set()
         ids.add(frame_id)
+        if frames and t < frames[-1][0]:
+            if t <= frames[-1][0] - self.window_s:
+                return
+            i = len(frames)
+            while i > 0 and frames[i - 1][0] > t:
+                i -= 1
+            frames.insert(i, (t, frame_id, family, bits))
+        else:
+            frames.append((t, frame_id, family, bits))
+        self.by_id[frame_id] += 1
+        self.by_family[family] += 1
         self.bits += bits
         self.evict(t)
 

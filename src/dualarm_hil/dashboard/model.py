@@ -22,6 +22,10 @@ from dualarm_hil.dashboard.catalog import FAULT_PREFIX, Catalog, JointSpec, cata
 DEFAULT_STALE_FACTOR = 2.5
 #: SYNC frames kept to measure the planner's cycle rate.
 SYNC_HISTORY = 9
+#: SYNC.CycleCounter is 24 bits (dbc): it wraps to 0 after 16777215.
+SYNC_COUNTER_MOD = 1 << 24
+#: A SYNC at most this many cycles behind the newest is a late one, not a planner restart.
+SYNC_REORDER = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +137,8 @@ class DashboardModel:
         self._joint_by_tlm = {j.tlm: j for j in self.catalog.joints}
         self._tracking: dict[str, float] = {}
         self._sync: deque[tuple[float, int]] = deque(maxlen=SYNC_HISTORY)
+        #: the (unwrapped) counters of recent SYNCs counted as lost, in case one arrives late after all
+        self._missing: deque[int] = deque(maxlen=SYNC_HISTORY)
         self.sync_gaps = 0
         self.last_reject: Rejected | None = None
         self._family_order: dict[str, int] = {}
@@ -182,15 +188,35 @@ class DashboardModel:
             if cmd is not None and cmd.timestamp <= d.timestamp:
                 self._tracking[joint.name] = float(d.values["Angle"]) - float(cmd.values["AngleSetpoint"])
         elif name == "SYNC":
-            counter = int(d.values["CycleCounter"])
-            if self._sync:
-                step = counter - self._sync[-1][1]
-                if step > 1:
-                    self.sync_gaps += step - 1
-                elif step <= 0:  # planner restarted or frames out of order: measure the rate afresh
-                    self._sync.clear()
-            self._sync.append((d.timestamp, counter))
+            self._count_sync(d.timestamp, int(d.values["CycleCounter"]))
         self.latest[name] = d
+
+    def _count_sync(self, t: float, counter: int) -> None:
+        """Follow the planner's cycle counter: lost SYNCs, a late one, a restart, the 24-bit wrap.
+
+        Counters are unwrapped (modulo 2²⁴), so a wrap is a step of +1. A counter up to `SYNC_REORDER` cycles
+        behind the newest is a late SYNC (a reordered or merged log): shown, but neither a gap nor a restart, and
+        if a gap had been counted for it, the gap is taken back. Further behind, the planner restarted: the rate
+        is measured afresh."""
+        if not self._sync:
+            self._sync.append((t, counter))
+            return
+        last = self._sync[-1][1]
+        step = (counter - last) % SYNC_COUNTER_MOD
+        if 0 < step < SYNC_COUNTER_MOD // 2:  # forward, across a wrap too
+            for lost in range(last + 1, last + step):
+                self._missing.append(lost)
+            self.sync_gaps += step - 1
+            self._sync.append((t, last + step))
+        elif step == 0 or SYNC_COUNTER_MOD - step <= SYNC_REORDER:  # repeated or late
+            late = last - (SYNC_COUNTER_MOD - step) % SYNC_COUNTER_MOD
+            if late in self._missing:
+                self._missing.remove(late)
+                self.sync_gaps -= 1
+        else:  # the planner restarted
+            self._sync.clear()
+            self._missing.clear()
+            self._sync.append((t, counter))
 
     # -- viewing ------------------------------------------------------------------------------------------
     def _reading(self, name: str, now: float) -> Reading | None:
