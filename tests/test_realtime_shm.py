@@ -188,7 +188,7 @@ def test_a_block_attached_while_its_creator_writes_it_is_waited_for_until_its_ma
         with pytest.raises(SharedBlockError, match="its magic is still zero"):
             WireBlock.attach(raw.name, timeout_s=0.0)
         done.set()
-        attached = WireBlock.attach(raw.name, timeout_s=600.0)  # returns as soon as the magic is there
+        attached = WireBlock.attach(raw.name, timeout_s=60.0)  # returns as soon as the magic is there
         assert attached.layout.joints == 1
         attached.close()
     finally:
