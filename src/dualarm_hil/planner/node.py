@@ -4,14 +4,16 @@ Cycle k starts at t_k = k·T with SYNC. The JCs answer with telemetry, the camer
 report after their latencies. At t_k + compute_ns the planner plans with what it has (each input's age known,
 stale inputs counted), and sends the 12 joint commands (the desired state at the next sample time), the
 reaction-wheel command (case balance) and, when an arm is in the capture box, that arm's gripper CLOSE.
+The plan itself (Steps 3–8) is `core.plan_cycle`; this node decodes, judges freshness, prepares the plan's
+configuration-only work ahead of the release, and encodes.
 """
 
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import NamedTuple
 
 import can
 import numpy as np
@@ -19,72 +21,32 @@ from numpy.typing import NDArray
 
 from dualarm_hil.bus import Codec, E2ESender
 from dualarm_hil.nodes.common import NodeBase
-from dualarm_hil.planner.inverse import (
-    BalanceLaw,
-    DecomposedFactor,
-    Method,
-    MissionArmFactor,
-    SolveStats,
-    balance_arm_rates,
-    decomposed_factor,
-    gjm_factor,
-    mission_arm_factor,
-    wheel_speeds,
+from dualarm_hil.planner.config import PlannerConfig
+from dualarm_hil.planner.core import (
+    CameraSample,
+    HandleUpdate,
+    Plan,
+    PlanInputs,
+    PlanState,
+    Prepared,
+    fixed_cm_fk,
+    fk_at,
+    history_length,
+    plan_cycle,
+    remembered,
+    update_handle,
 )
-from dualarm_hil.planner.sspdr import DampedFactor, DampingParams
-from dualarm_hil.planner.target_estimator import EstimatorParams, HandleEstimator
-from dualarm_hil.planner.velocity import VelocityGains, in_capture_box, orientation_error, plan_ee_velocity
-from dualarm_hil.robot.kinematics import ArmFK, RobotFK, jacobian_manipulator, robot_fk, translated
-from dualarm_hil.robot.momentum import generalized_jacobian, momentum
+from dualarm_hil.planner.inverse import SolveStats
+from dualarm_hil.planner.joint_rates import Factor, limited_rates, rate_factor, solve_rates
+from dualarm_hil.planner.target_estimator import HandleEstimator
+from dualarm_hil.robot.kinematics import RobotFK
 from dualarm_hil.robot.params import ARMS, Robot
-from dualarm_hil.robot.rotations import matrix_from_euler_zyx, matrix_from_rotvec
+from dualarm_hil.robot.rotations import matrix_from_euler_zyx
 
 Array = NDArray[np.float64]
-#: A joint-rate solver's configuration-only part, by method: decomposed, full GJM, or the mission arm's.
-Factor = DecomposedFactor | DampedFactor | MissionArmFactor
 JOINTS = tuple(f"{arm.upper()}{i}" for arm in ARMS for i in range(1, 7))
-TRACK, HOLD, RESET = 1, 2, 3
 SAFE_HOLD = 3  # JC_TLM State
 CLOSE = 2
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Everything the planner needs besides the robot: schedule, method, gains and limits."""
-
-    case: Literal["dual", "balance"] = "dual"
-    method: Method = "decomposed"
-    balance_law: BalanceLaw = "eq77"
-    cycle_ns: int = 250_000_000
-    compute_ns: int = 40_000_000
-    tick_ns: int = 1_000_000
-    gains: VelocityGains = field(default_factory=VelocityGains)
-    damping: DampingParams = field(default_factory=DampingParams)
-    estimator: EstimatorParams = field(default_factory=EstimatorParams)
-    joint_rate_limit: float = float(np.deg2rad(5.0))
-    stale_after_cycles: float = 1.5
-    #: Beyond the paper: plan for the middle of the interval each command acts over (docs/planner.md).
-    compensate_latency: bool = False
-    #: "together": in case dual the grippers close in the first cycle that finds every open arm in its capture
-    #: box (the coordinated capture of Sect. 4.2); "each": an arm closes as soon as it is inside its own box.
-    capture_policy: Literal["together", "each"] = "together"
-    #: Send RESET to a JC that reports SAFE_HOLD and re-plan its joint from the measured angle (counted).
-    recover_safe_hold: bool = True
-
-    def __post_init__(self) -> None:
-        if self.case not in ("dual", "balance"):
-            raise ValueError(f"case must be 'dual' or 'balance', got {self.case!r}")
-        if self.method not in ("decomposed", "gjm"):
-            raise ValueError(f"method must be 'decomposed' or 'gjm', got {self.method!r}")
-        if self.capture_policy not in ("together", "each"):
-            raise ValueError(f"capture_policy must be 'together' or 'each', got {self.capture_policy!r}")
-        if self.balance_law not in ("eq77", "eq78"):
-            raise ValueError(f"balance_law must be 'eq77' or 'eq78', got {self.balance_law!r}")
-        if self.cycle_ns <= 0 or self.tick_ns <= 0 or self.cycle_ns % self.tick_ns:
-            raise ValueError(f"cycle {self.cycle_ns} ns must be a positive multiple of the tick {self.tick_ns} ns")
-        if not 0 <= self.compute_ns < self.cycle_ns or self.compute_ns % self.tick_ns:
-            raise ValueError(f"compute time {self.compute_ns} ns must be a multiple of the tick {self.tick_ns} ns "
-                             f"and shorter than the cycle {self.cycle_ns} ns")
 
 
 @dataclass
@@ -96,22 +58,12 @@ class Sample:
 
 
 @dataclass
-class CameraSample:
-    """Both halves of one camera measurement and the time it was taken."""
-
-    r_eh: Array
-    A_eh: Array
-    taken_ns: int
-    seq: int
-
-
-@dataclass
 class PlannerStats:
     """What the planner saw: cycles, stale inputs by name, solve conditioning, captures."""
 
     cycles: int = 0
     planned: int = 0
-    #: plans that used the FK and factorisation `_prepare` made before the release (same inputs)
+    #: plans that used the FK and factor `_prepare` made before the release (same inputs)
     prepared_used: int = 0
     #: handle-estimator updates the plan adopted from `_prepare_estimates` (made when the camera frames came in)
     estimates_prepared_used: int = 0
@@ -126,6 +78,25 @@ class PlannerStats:
 
     def age(self, name: str, age_ns: int) -> None:
         self.max_age_ms[name] = max(self.max_age_ms.get(name, 0.0), age_ns / 1e6)
+
+
+@dataclass(frozen=True)
+class InputsKey:
+    """What the prepared work depends on: the telemetry and GNC samples (their times and values) and the plans made
+    so far (the decomposed method uses the rates commanded last; r_g is fixed at the first plan)."""
+
+    telemetry: tuple
+    attitude: tuple | None
+    rate: tuple | None
+    planned: int
+
+
+class PreparedCycle(NamedTuple):
+    """The work `_prepare` made for the cycle starting at ``start_ns``, from the inputs ``key``."""
+
+    start_ns: int
+    key: InputsKey
+    work: Prepared
 
 
 class PlannerNode(NodeBase):
@@ -144,23 +115,28 @@ class PlannerNode(NodeBase):
         self.gnc_rate: Sample | None = None
         self._cam_halves: dict[str, dict[str, tuple[int, Array, int]]] = {}
         self.camera: dict[str, CameraSample] = {}
-        self.estimators = {k: HandleEstimator(config.estimator) for k in ARMS}
-        self.theta_d: Array | None = None
-        self.rate_d = np.zeros(12)
+        #: what the plan carries from cycle to cycle: Θ_d, Θ̇_d, r_g, the FK history, the estimators, the captures
+        self.plan_state = PlanState.initial(config.estimator)
+        #: the EE velocities of the last plan (Eq. 57)
         self.xdot_d: dict[str, Array] = {}
-        # the FK of the last telemetry samples, to pair camera measurements with: 8 s of them at the cycle rate
-        self._fk_history: deque[tuple[int, RobotFK]] = deque(maxlen=max(16, int(8e9 // config.cycle_ns)))
-        self.r_g: Array | None = None
-        #: (cycle start, inputs key, FK, solver factorisation) prepared before the planning release (`_prepare`)
-        self._prepared: tuple[int, tuple, RobotFK, Factor] | None = None
-        #: per arm: (inputs key, the FK the measurement was paired with, p_h, A_h, the updated estimator copy)
-        self._estimates: dict[str, tuple[tuple, RobotFK, Array, Array, HandleEstimator]] = {}
-        self.captured: dict[str, int] = {}
-        self.close_sent: set[str] = set()
+        #: the FK and factor prepared before the planning release (`_prepare`)
+        self._prepared: PreparedCycle | None = None
+        #: per arm: Step 4's update made when its camera frames came in (`_prepare_estimates`)
+        self._estimates: dict[str, HandleUpdate] = {}
         self.stats = PlannerStats()
         self.cycle = 0
-        self.mission_arms = ("a", "b") if config.case == "dual" else ("a",)
+        self.mission_arms = config.mission_arms
         self.log: list[dict] = []
+
+    @property
+    def estimators(self) -> dict[str, HandleEstimator]:
+        """Step 4's handle estimator per arm (the plan state's)."""
+        return self.plan_state.estimators
+
+    @property
+    def captured(self) -> dict[str, int]:
+        """arm -> the plan time its gripper was commanded closed."""
+        return self.plan_state.captured
 
     # ---- inputs -----------------------------------------------------------------------------------------------
 
@@ -224,9 +200,10 @@ class PlannerNode(NodeBase):
             out.extend(self._plan(t_ns))
         return out + self.heartbeat(t_ns)
 
-    def _state(self, t_ns: int) -> tuple[Array, Array, Array, Array, int] | None:
-        """Θ, Θ̇ (telemetry), A_0 (GNC_ATT), ω_0 in Σ_I (GNC_RATE) and the telemetry's time, or None if missing."""
-        theta, rate = np.zeros(12), np.zeros(12)
+    def _inputs(self, t_ns: int) -> PlanInputs | None:
+        """The plan's inputs from the latest samples, each one's freshness counted; None when a JC's telemetry or
+        GNC_ATT never arrived (nothing safe to plan from). A camera counts only for an arm still to capture."""
+        theta, safe_hold = np.zeros(12), np.zeros(12, bool)
         t_tel = t_ns
         ok = True
         for i, j in enumerate(JOINTS):
@@ -234,14 +211,20 @@ class PlannerNode(NodeBase):
             if not self._fresh(f"JC_TLM_{j}", None if s is None else s.t_ns, t_ns):
                 ok = False
                 continue
-            theta[i], rate[i], _state = s.value  # type: ignore[misc]
+            theta[i], _rate, jc_state = s.value  # type: ignore[misc]
+            safe_hold[i] = jc_state == SAFE_HOLD
             t_tel = min(t_tel, s.t_ns)
         att_ok = self._fresh("GNC_ATT", None if self.gnc_att is None else self.gnc_att.t_ns, t_ns)
         self._fresh("GNC_RATE", None if self.gnc_rate is None else self.gnc_rate.t_ns, t_ns)  # counted; optional
         if not (ok and att_ok):
             return None
         A0, w0 = self._base_attitude()
-        return theta, rate, A0, w0, t_tel
+        cameras = {}
+        for k in self.mission_arms:
+            cam = self.camera.get(k)
+            if k not in self.captured and self._fresh(f"CAM_{k.upper()}", None if cam is None else cam.taken_ns, t_ns):
+                cameras[k] = cam
+        return PlanInputs(t_ns, theta, safe_hold, t_tel, A0, w0, cameras)
 
     def _base_attitude(self) -> tuple[Array, Array]:
         """A_0 from GNC_ATT and ω_0 in Σ_I from GNC_RATE (zero while no rate has arrived); GNC_ATT must be there."""
@@ -249,28 +232,24 @@ class PlannerNode(NodeBase):
         A0 = matrix_from_euler_zyx(self.gnc_att.value)
         return A0, (A0 @ self.gnc_rate.value if self.gnc_rate is not None else np.zeros(3))
 
-    def _inputs_key(self) -> tuple:
-        """What the FK and the solver's factorisation depend on: the telemetry and GNC samples (their times and
-        values) and the plans made so far (the decomposed method uses the last commanded rates)."""
+    def _inputs_key(self) -> InputsKey:
+        """The key of the inputs the prepared work is made from (see `InputsKey`)."""
         tel = tuple(None if s is None else (s.t_ns, s.value) for s in map(self.telemetry.get, JOINTS))
         att, rate = self.gnc_att, self.gnc_rate
-        return (tel, None if att is None else (att.t_ns, tuple(att.value)),
-                None if rate is None else (rate.t_ns, tuple(rate.value)), self.stats.planned)
+        return InputsKey(tel, None if att is None else (att.t_ns, tuple(att.value)),
+                         None if rate is None else (rate.t_ns, tuple(rate.value)), self.stats.planned)
 
-    def _fk(self, theta: Array, A0: Array) -> RobotFK:
-        """FK with the base from the fixed system CM (Eq. 38); Σ_I is the base frame at t = 0, so r_g is fixed at
-        the first plan."""
-        fk0 = robot_fk(self.robot, np.zeros(3), A0, theta)
-        if self.r_g is None:
-            self.r_g = fk0.r_g.copy()
-        return translated(fk0, self.r_g - fk0.r_g)  # the same FK with r_0 = r_g − (r_g at r_0 = 0)
+    def _work(self, theta: Array, A0: Array, w0: Array) -> Prepared:
+        """The configuration-only part of a plan: FK about the fixed CM (Eq. 38) and the solver's factor."""
+        fk, r_g = fixed_cm_fk(self.robot, theta, A0, self.plan_state.r_g)
+        return Prepared(fk, self._factor(fk, w0), r_g)
 
     def _prepare(self, t_ns: int) -> None:
         """Once this cycle's telemetry and GNC attitude are all in (before the planning release), do the part of
-        the plan that depends on them alone: FK and the solver's factorisation. The plan reuses it when its inputs
+        the plan that depends on them alone: FK and the solver's factor. The plan reuses it when its inputs
         are still the same, so the results do not change; the release is left with the camera-dependent part."""
         start = t_ns - t_ns % self.config.cycle_ns
-        if self.r_g is None or (self._prepared is not None and self._prepared[0] == start):
+        if self.plan_state.r_g is None or (self._prepared is not None and self._prepared.start_ns == start):
             return
         samples = [self.telemetry.get(j) for j in JOINTS]
         att = self.gnc_att
@@ -278,35 +257,7 @@ class PlannerNode(NodeBase):
             return
         theta = np.array([s.value[0] for s in samples])  # type: ignore[union-attr]
         A0, w0 = self._base_attitude()
-        fk = self._fk(theta, A0)
-        self._prepared = (start, self._inputs_key(), fk, self._factor(fk, w0))
-
-    @staticmethod
-    def _remember(history: deque[tuple[int, RobotFK]], t_tel: int, fk: RobotFK) -> None:
-        """Add ``fk`` of the telemetry at ``t_tel`` unless it is the newest entry already (the oldest drops out)."""
-        if not history or history[-1][0] != t_tel:
-            history.append((t_tel, fk))
-
-    def _history_with(self, t_tel: int, fk: RobotFK) -> deque[tuple[int, RobotFK]]:
-        """The FK history as it is once the plan has remembered ``fk`` of the telemetry at ``t_tel``."""
-        history = deque(self._fk_history, maxlen=self._fk_history.maxlen)
-        self._remember(history, t_tel, fk)
-        return history
-
-    @staticmethod
-    def _fk_at(history: Sequence[tuple[int, RobotFK]], t_ns: int, default: RobotFK) -> RobotFK:
-        """The robot's FK at the telemetry sample nearest ``t_ns`` (a camera's sampling time), from ``history``."""
-        best = min(history, key=lambda item: abs(item[0] - t_ns), default=None)
-        return default if best is None else best[1]
-
-    @staticmethod
-    def _handle_pose(afk_m: ArmFK, cam: CameraSample) -> tuple[Array, Array]:
-        """The handle's pose in Σ_I from the EE pose (at the camera's sampling time) and the camera's r_eh, A_eh."""
-        return afk_m.p_e + afk_m.A_e @ cam.r_eh, afk_m.A_e @ cam.A_eh
-
-    def _estimate_key(self, k: str, cam: CameraSample) -> tuple:
-        est = self.estimators[k]
-        return cam.seq, cam.taken_ns, est.t, est.updates
+        self._prepared = PreparedCycle(start, self._inputs_key(), self._work(theta, A0, w0))
 
     def _prepare_estimates(self) -> None:
         """Once an arm's camera measurement is in and this cycle's FK is prepared (both before the release), pair
@@ -323,208 +274,96 @@ class PlannerNode(NodeBase):
             est = self.estimators[k]
             if est.t is not None and cam.taken_ns / 1e9 <= est.t:
                 continue  # a measurement the filter has already had: the plan's update is a no-op
-            key = self._estimate_key(k, cam)
-            if k not in self._estimates or self._estimates[k][0] != key:
-                due.append((k, cam, est, key))
-        if not due or prepared[1] != self._inputs_key():
+            ready = self._estimates.get(k)
+            if ready is None or not ready.matches(cam, est):
+                due.append((k, cam, est))
+        if not due or prepared.key != self._inputs_key():
             return  # nothing new to filter, or the FK prepared is no longer the plan's
-        fk = prepared[2]
-        history = self._history_with(min(s.t_ns for s in self.telemetry.values()), fk)
-        for k, cam, est, key in due:
-            paired = self._fk_at(history, cam.taken_ns, fk)
-            p_h, A_h = self._handle_pose(paired.arms[k], cam)
-            ahead = est.copy()
-            ahead.update(cam.taken_ns / 1e9, p_h, A_h)
-            self._estimates[k] = (key, paired, p_h, A_h, ahead)
+        fk = prepared.work.fk
+        t_tel = min(s.t_ns for s in self.telemetry.values())
+        history = remembered(self.plan_state.fk_history, t_tel, fk, history_length(self.config.cycle_ns))
+        for k, cam, est in due:
+            self._estimates[k] = update_handle(k, cam, est, fk_at(history, cam.taken_ns, fk))
 
     def _plan(self, t_ns: int) -> list[can.Message]:
-        cfg = self.config
-        st = self._state(t_ns)
-        if st is None:
-            return []  # nothing safe to command: the JCs keep their last setpoint, then their watchdogs act
-        theta, rate, A0, w0, t_tel = st
-        if self.theta_d is None:
-            self.theta_d = theta.copy()
+        """The release: `plan_cycle` on the latest inputs, encoded; nothing when a JC's telemetry or the attitude
+        is missing (the JCs keep their last setpoint, then their watchdogs act)."""
+        inputs = self._inputs(t_ns)
+        if inputs is None:
+            return []
         prepared = self._prepared
-        factor: Factor | None = None
-        if prepared is not None and prepared[1] == self._inputs_key():
-            _, _, fk, factor = prepared  # computed from these very inputs by `_prepare`
+        if prepared is not None and prepared.key == self._inputs_key():
+            work = prepared.work  # made from these very inputs by `_prepare`
             self.stats.prepared_used += 1
         else:
-            fk = self._fk(theta, A0)
-        self._remember(self._fk_history, t_tel, fk)
-        out: list[can.Message] = []
-        xdot: dict[str, Array] = {}
-        entry: dict = {"t": t_ns / 1e9}
-        in_box: list[str] = []
-        for k in ARMS:
-            xdot[k] = np.zeros(6)
-            if k not in self.mission_arms or k in self.captured:
-                continue
-            cam = self.camera.get(k)
-            if not self._fresh(f"CAM_{k.upper()}", None if cam is None else cam.taken_ns, t_ns):
-                continue
-            afk = fk.arms[k]
-            # the handle in Σ_I from the EE pose at the camera's own sampling time (it can be cycles older than
-            # the newest telemetry when the camera's latency exceeds the planner's compute time)
-            paired = self._fk_at(self._fk_history, cam.taken_ns, fk)
-            afk_m = paired.arms[k]
-            ready = self._estimates.pop(k, None)
-            if ready is not None and ready[0] == self._estimate_key(k, cam) and ready[1] is paired:
-                _, _, p_h, A_h, est = ready  # `_prepare_estimates` made this very update from these inputs
-                self.estimators[k] = est
-                self.stats.estimates_prepared_used += 1
-            else:
-                p_h, A_h = self._handle_pose(afk_m, cam)
-                est = self.estimators[k]
-                est.update(cam.taken_ns / 1e9, p_h, A_h)
-            dO_meas = orientation_error(afk_m.A_e, A_h)
-            e_p, e_o = float(np.linalg.norm(cam.r_eh)), float(np.linalg.norm(dO_meas))
-            self.stats.last_errors[k] = (e_p, e_o)
-            entry[f"e_p_{k}"], entry[f"e_o_{k}"] = e_p, e_o
-            # Step 3: inside the capture box? ("each": close at once; "together": when every open arm is inside)
-            if in_capture_box(cam.r_eh, dO_meas, self.robot.limits.capture_position, self.robot.limits.capture_angle):
-                in_box.append(k)
-                if cfg.capture_policy == "each":
-                    out.append(self._close(k, t_ns))
-                    continue
-            # Step 4: the handle's motion from the estimator
-            if est.updates > 1:
-                _, v_h, _, w_h = est.predict(cam.taken_ns / 1e9)
-            else:
-                v_h, w_h = np.zeros(3), np.zeros(3)
-            rel = afk_m.A_e @ cam.r_eh
-            dO = dO_meas
-            if cfg.compensate_latency and est.updates > 1:
-                # Beyond the paper: plan for the middle of the interval the command acts over. The handle is
-                # predicted there by the estimator; the EE from its newest telemetry pose moved on by the EE
-                # velocity commanded last cycle (what the JCs are executing meanwhile).
-                t_act = t_ns + cfg.cycle_ns // 2
-                p_h, v_h, A_h, w_h = est.predict(t_act / 1e9)
-                last = self._executed_ee_velocity(fk)[k]
-                dt_e = (t_act - t_tel) / 1e9
-                rel = p_h - (afk.p_e + last[:3] * dt_e)
-                dO = orientation_error(matrix_from_rotvec(last[3:] * dt_e) @ afk.A_e, A_h)
-            entry[f"rel_{k}"], entry[f"dO_{k}"] = rel.tolist(), dO.tolist()
-            # Step 6: Eq. (57) with Eq. (87)'s limits
-            xdot[k] = plan_ee_velocity(rel, dO, v_h, w_h, cfg.gains, self.robot.limits.v_max,
-                                       self.robot.limits.omega_max)
-        self.xdot_d = {k: v.copy() for k, v in xdot.items()}
-        waiting = [k for k in self.mission_arms if k not in self.captured]
-        if cfg.capture_policy == "together" and waiting and all(k in in_box for k in waiting):
-            out.extend(self._close(k, t_ns) for k in waiting)
-            for k in waiting:
-                xdot[k] = np.zeros(6)
-        entry["in_box"] = in_box
-        # Step 7: joint rates, within the joint-rate limit (orientation yields first, then everything)
-        solve = SolveStats()
-        d = self._limited_rates(factor if factor is not None else self._factor(fk, w0), fk, xdot, solve)
-        if cfg.case == "dual":
-            for k, sl in (("a", slice(0, 6)), ("b", slice(6, 12))):
-                if k in self.captured:
-                    d[sl] = 0.0  # a closed gripper holds: this arm's joints stop
-        for k, (s_arm, s_wrist) in solve.sigma_min.items():
-            self.stats.sigma_min[k] = min(self.stats.sigma_min.get(k, np.inf), s_arm, s_wrist)
-        # Step 8: the desired state at the next sample time, planned recursively
-        self.rate_d = d
-        self.theta_d = self.theta_d + d * (cfg.cycle_ns / 1e9)
+            work = self._work(inputs.theta, inputs.A0, inputs.w0)
+        updates, self._estimates = self._estimates, {}
+        plan = plan_cycle(inputs, self.plan_state, self.config, self.robot, prepared=work, updates=updates,
+                          solve=self._solve)
+        self.plan_state = plan.state
+        self.xdot_d = plan.ee_velocities
+        self._count(plan, t_ns)
+        return self._encode(plan, t_ns)
+
+    def _count(self, plan: Plan, t_ns: int) -> None:
+        """Add the plan to the run statistics."""
+        st = self.stats
+        for k, arm in plan.arms.items():
+            st.last_errors[k] = (arm.e_p, arm.e_o)
+        for k, (s_arm, s_wrist) in plan.sigma_min.items():
+            st.sigma_min[k] = min(st.sigma_min.get(k, np.inf), s_arm, s_wrist)
+        for k in plan.rate_limited:
+            st.rate_limited[k] += 1
+        for i in plan.resets:
+            st.resets[JOINTS[i]] += 1
+        for k in plan.close:
+            st.capture_ns[k] = t_ns
+        st.estimates_prepared_used += plan.updates_adopted
+        st.planned += 1
+
+    def _encode(self, plan: Plan, t_ns: int) -> list[can.Message]:
+        """The plan's frames: gripper CLOSEs, the 12 joint commands, the wheel command (case balance); and its
+        log entry."""
         ts = t_ns / 1e9
+        out = [self.grip_cmd[k].encode({"Command": CLOSE, "ForceLimit": 50.0}, timestamp=ts) for k in plan.close]
         for i, j in enumerate(JOINTS):
-            arm = "a" if i < 6 else "b"
-            mode = HOLD if (arm in self.captured and cfg.case == "dual") else TRACK
-            rate_i = float(d[i])
-            if cfg.recover_safe_hold and self.telemetry[j].value[2] == SAFE_HOLD:  # type: ignore[index]
-                # the JC stopped on a fault (a watchdog after lost commands, E2E failures): ask it to reset,
-                # and plan this joint on from where it actually stands, so the next TRACK is no jump
-                mode = RESET
-                rate_i = 0.0
-                self.theta_d[i] = theta[i]
-                self.rate_d[i] = 0.0
-                self.stats.resets[j] += 1
-            out.append(self.cmd[j].encode({"Mode": mode, "AngleSetpoint": float(self.theta_d[i]),
-                                           "RateSetpoint": rate_i}, timestamp=ts))
-        if cfg.case == "balance":
-            fk_next = robot_fk(self.robot, fk.r0, A0, self.theta_d)
+            out.append(self.cmd[j].encode({"Mode": plan.modes[i], "AngleSetpoint": float(plan.angles[i]),
+                                           "RateSetpoint": float(plan.rates[i])}, timestamp=ts))
+        entry: dict = {"t": ts}
+        for k, arm in plan.arms.items():
+            entry[f"e_p_{k}"], entry[f"e_o_{k}"] = arm.e_p, arm.e_o
+            if arm.rel is not None and arm.dO is not None:
+                entry[f"rel_{k}"], entry[f"dO_{k}"] = arm.rel.tolist(), arm.dO.tolist()
+        entry["in_box"] = [k for k, arm in plan.arms.items() if arm.in_box]
+        if plan.wheel_speeds is not None:
             lo, hi = self.codec.spec("RW_CMD").range_of("SpeedSetpointX")
-            Omega = np.clip(wheel_speeds(self.robot, fk_next, d), lo, hi)  # beyond the wheels' range: saturate
+            Omega = np.clip(plan.wheel_speeds, lo, hi)  # beyond the wheels' range: saturate
             out.append(self.rw_cmd.encode({"SpeedSetpointX": Omega[0], "SpeedSetpointY": Omega[1],
                                            "SpeedSetpointZ": Omega[2]}, timestamp=ts))
             entry["rw_speed_cmd"] = Omega.tolist()
-        self.stats.planned += 1
-        entry["rate_d"] = d.tolist()
+        entry["rate_d"] = plan.rates.tolist()
         self.log.append(entry)
         return out
 
-    def _executed_ee_velocity(self, fk: RobotFK) -> dict[str, Array]:
-        """The EE twists the joint rates commanded last cycle produce: Eq. (34) (base free) or Eq. (74) (base still).
-
-        This, not the planned twist, is what moves the EE while a measurement is in flight: the joint-rate limit
-        may have cut the planned twist down.
-        """
-        if self.config.case == "dual":
-            x = generalized_jacobian(self.robot, fk, momentum(self.robot, fk)) @ self.rate_d
-            return {"a": x[:6], "b": x[6:]}
-        return {k: jacobian_manipulator(fk.arms[k]) @ self.rate_d[sl] for k, sl in (("a", slice(0, 6)),
-                                                                                   ("b", slice(6, 12)))}
-
-    def _close(self, k: str, t_ns: int) -> can.Message:
-        """Record arm k's capture and command its gripper CLOSE."""
-        self.captured[k] = t_ns
-        self.stats.capture_ns[k] = t_ns
-        return self.grip_cmd[k].encode({"Command": CLOSE, "ForceLimit": 50.0}, timestamp=t_ns / 1e9)
-
     def _factor(self, fk: RobotFK, w0: Array) -> Factor:
-        """The configuration-only part of the joint-rate solve by the configured method (Eqs. 35, 62–69 or 74)."""
-        cfg = self.config
-        if cfg.case == "dual":
-            if cfg.method == "gjm":
-                return gjm_factor(self.robot, fk, cfg.damping)
-            return decomposed_factor(self.robot, fk, w0, self.rate_d, cfg.damping)
-        return mission_arm_factor(fk, cfg.damping)
+        """`rate_factor` with this planner's robot, config and last rates (Eqs. 35, 62–69 or 74)."""
+        return rate_factor(self.robot, self.config, fk, w0, self.plan_state.rate_d)
 
     def _solve(self, factor: Factor, fk: RobotFK, xdot: dict[str, Array], solve: SolveStats | None) -> Array:
-        """Joint rates for the EE velocities by the configured method (Eqs. 35, 62–69 or 74/77/78)."""
-        if isinstance(factor, DecomposedFactor):
-            return factor.solve(xdot, solve)
-        if isinstance(factor, DampedFactor):
-            return factor.solve(np.concatenate([xdot["a"], xdot["b"]]))
-        da = factor.solve(xdot["a"])
-        return np.concatenate([da, balance_arm_rates(self.robot, fk, da, self.config.balance_law)])
+        """`solve_rates` with this planner's robot and balance law; the plan solves through it, so that it is
+        one method to time, like `_factor` (benchmarks/bench_capture.py)."""
+        return solve_rates(self.robot, self.config.balance_law, factor, fk, xdot, solve)
 
     def _limited_rates(self, factor: Factor, fk: RobotFK, xdot: dict[str, Array], solve: SolveStats) -> Array:
-        """Solve, then keep every joint rate within Eq. (87)'s θ̇_max.
-
-        The rates are affine in the commanded EE velocities, so they split into a translation part d_v and an
-        orientation part d_ω. An arm over the limit first gives up orientation (the largest α ≤ 1 with
-        d_v + α d_ω within the limit: the handle drifts away while the wrist turns otherwise), and only if
-        d_v alone is over the limit are all its rates scaled down together.
-        """
-        lim = self.config.joint_rate_limit
-        both = {k: np.stack([x, np.concatenate([x[:3], np.zeros(3)])], axis=1) for k, x in xdot.items()}
-        D = self._solve(factor, fk, both, solve)  # one factorisation, two right-hand sides: [ẋ, ẋ with ω = 0]
-        d, d_v = D[:, 0], D[:, 1]
-        arms = (("a", slice(0, 6)), ("b", slice(6, 12)))
-        if all(np.abs(d[sl]).max() <= lim for _, sl in arms):
-            return d
-        d_w = d - d_v
-        out = d.copy()
-        for k, sl in arms:
-            if np.abs(d[sl]).max() <= lim:
-                continue
+        """Step 7's solve within Eq. (87)'s θ̇_max alone (`limited_rates`), each limited arm counted as a plan
+        counts it (tests/test_planner_limits.py drives the limit through it with a solver made by hand)."""
+        d, limited = limited_rates(factor, fk, xdot, solve, self.config.joint_rate_limit, self._solve)
+        for k in limited:
             self.stats.rate_limited[k] += 1
-            alpha = 1.0
-            for dv, dw in zip(d_v[sl], d_w[sl], strict=True):
-                if abs(dw) > 1e-15:
-                    bound = (np.sign(dw) * lim - dv) / dw  # dv + α dw reaches ±lim in dw's direction
-                    alpha = min(alpha, max(bound, 0.0))
-            out[sl] = d_v[sl] + alpha * d_w[sl]
-            peak = float(np.abs(out[sl]).max())
-            if peak > lim:
-                out[sl] *= lim / peak
-        return out
+        return d
 
     @property
     def done(self) -> bool:
         """True when every mission arm has captured its handle."""
-        captured = self.captured
+        captured = self.plan_state.captured
         return len(captured) >= len(self.mission_arms) and all(k in captured for k in self.mission_arms)

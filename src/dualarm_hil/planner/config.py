@@ -1,0 +1,57 @@
+"""The planner's settings: its schedule, joint-rate method, gains and limits (shared by the core and the node)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from dualarm_hil.planner.inverse import BalanceLaw, Method
+from dualarm_hil.planner.sspdr import DampingParams
+from dualarm_hil.planner.target_estimator import EstimatorParams
+from dualarm_hil.planner.velocity import VelocityGains
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything the planner needs besides the robot: schedule, method, gains and limits."""
+
+    case: Literal["dual", "balance"] = "dual"
+    method: Method = "decomposed"
+    balance_law: BalanceLaw = "eq77"
+    cycle_ns: int = 250_000_000
+    compute_ns: int = 40_000_000
+    tick_ns: int = 1_000_000
+    gains: VelocityGains = field(default_factory=VelocityGains)
+    damping: DampingParams = field(default_factory=DampingParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    joint_rate_limit: float = float(np.deg2rad(5.0))
+    stale_after_cycles: float = 1.5
+    #: Beyond the paper: plan for the middle of the interval each command acts over (docs/planner.md).
+    compensate_latency: bool = False
+    #: "together": in case dual the grippers close in the first cycle that finds every open arm in its capture
+    #: box (the coordinated capture of Sect. 4.2); "each": an arm closes as soon as it is inside its own box.
+    capture_policy: Literal["together", "each"] = "together"
+    #: Send RESET to a JC that reports SAFE_HOLD and re-plan its joint from the measured angle (counted).
+    recover_safe_hold: bool = True
+
+    def __post_init__(self) -> None:
+        if self.case not in ("dual", "balance"):
+            raise ValueError(f"case must be 'dual' or 'balance', got {self.case!r}")
+        if self.method not in ("decomposed", "gjm"):
+            raise ValueError(f"method must be 'decomposed' or 'gjm', got {self.method!r}")
+        if self.capture_policy not in ("together", "each"):
+            raise ValueError(f"capture_policy must be 'together' or 'each', got {self.capture_policy!r}")
+        if self.balance_law not in ("eq77", "eq78"):
+            raise ValueError(f"balance_law must be 'eq77' or 'eq78', got {self.balance_law!r}")
+        if self.cycle_ns <= 0 or self.tick_ns <= 0 or self.cycle_ns % self.tick_ns:
+            raise ValueError(f"cycle {self.cycle_ns} ns must be a positive multiple of the tick {self.tick_ns} ns")
+        if not 0 <= self.compute_ns < self.cycle_ns or self.compute_ns % self.tick_ns:
+            raise ValueError(f"compute time {self.compute_ns} ns must be a multiple of the tick {self.tick_ns} ns "
+                             f"and shorter than the cycle {self.cycle_ns} ns")
+
+    @property
+    def mission_arms(self) -> tuple[str, ...]:
+        """The arms that capture a handle: both in case dual, arm-a in case balance (arm-b balances, Sect. 3.2)."""
+        return ("a", "b") if self.case == "dual" else ("a",)
