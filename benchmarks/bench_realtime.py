@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from dualarm_hil.cli.run_realtime import rt_priority_choice
-from dualarm_hil.realtime.launcher import LAYOUTS, run_realtime
+from dualarm_hil.realtime.launcher import LAYOUTS, RealtimeOptions, run_realtime
 from dualarm_hil.realtime.probe import PROBE_PRIORITY
 from dualarm_hil.system.config import RunConfig
 
@@ -45,9 +45,9 @@ def one_run(args: argparse.Namespace, k: int) -> dict:
         if args.hop_limit is not None:
             kwargs["bus_kwargs"]["hop_limit"] = args.hop_limit
     load0, steal0 = os.getloadavg()[0], cpu_seconds_stolen()
-    result = run_realtime(RunConfig(case="dual", t_max_s=args.t_max), out_dir=out, plots=False, layout=args.layout,
-                          rt_priority=args.rt_priority, time_scale=args.time_scale, say=lambda _line: None,
-                          probe=args.probe, **kwargs)
+    options = RealtimeOptions(out_dir=out, plots=False, layout=args.layout, rt_priority=args.rt_priority,
+                              time_scale=args.time_scale, probe=args.probe, **kwargs)
+    result = run_realtime(RunConfig(case="dual", t_max_s=args.t_max), options, say=lambda _line: None)
     s = result.summary
     s["_load"] = (load0, os.getloadavg()[0])
     s["_steal_s"] = cpu_seconds_stolen() - steal0

@@ -16,7 +16,7 @@ import can
 import pytest
 
 from dualarm_hil.bus import load_database
-from dualarm_hil.realtime.launcher import run_realtime
+from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
 from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
 from dualarm_hil.realtime.stalls import load_traces, unexplained_missing
@@ -51,8 +51,8 @@ def dual(tmp_path_factory):
     cfg = RunConfig(case="dual")
     lockstep = run_capture(cfg, plots=False).summary
     out = tmp_path_factory.mktemp("realtime-dual")
-    realtime = run_realtime(cfg, interface="udp_multicast", bus_kwargs=udp_port(), out_dir=out, plots=False,
-                            say=lambda _line: None)
+    realtime = run_realtime(cfg, RealtimeOptions(interface="udp_multicast", bus_kwargs=udp_port(), out_dir=out,
+                                                 plots=False), say=lambda _line: None)
     return lockstep, realtime.summary, out
 
 

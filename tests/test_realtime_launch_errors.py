@@ -71,3 +71,15 @@ def test_terminate_stops_the_nodes_and_the_probes_and_kills_what_ignores_sigterm
     assert probe.returncode == -9
     assert run.notes == ["jc-A1 did not stop within 1 s and was killed",
                          f"probe pid {probe.pid} did not stop within 1 s and was killed"]
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"layout": "flat"}, "layout must be one of"), ({"exclude": ("A7",)}, "cannot exclude A7"),
+    ({"time_scale": 0.5}, "time scale must be"), ({"startup_timeout_s": 0.0}, "startup timeout must be > 0"),
+])
+def test_real_time_options_refuse_a_bad_value_when_made(kwargs, message):
+    """Checked before any process, bus or folder exists."""
+    from dualarm_hil.realtime.launcher import RealtimeOptions
+
+    with pytest.raises(ValueError, match=message):
+        RealtimeOptions(**kwargs)

@@ -14,7 +14,7 @@ import pytest
 from rich.console import Console
 
 from dualarm_hil.cli.run_realtime import print_timing
-from dualarm_hil.realtime.launcher import run_realtime
+from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
 from dualarm_hil.realtime.node_main import trace_path, write_traces
 from dualarm_hil.realtime.probe import HOLD_NS, PERIOD_NS, host_holds_report, probe_path
 from dualarm_hil.realtime.stalls import load_traces
@@ -100,8 +100,8 @@ def test_a_run_without_probe_traces_reports_why(tmp_path):
 
 def test_probing_a_run_under_normal_scheduling_is_refused_before_anything_starts(tmp_path):
     with pytest.raises(ValueError, match="--probe needs the loops on SCHED_FIFO"):
-        run_realtime(RunConfig(case="dual", t_max_s=1.0), out_dir=tmp_path / "run", rt_priority="off",
-                     interface="udp_multicast", probe=True, say=lambda _line: None)
+        options = RealtimeOptions(out_dir=tmp_path / "run", rt_priority="off", interface="udp_multicast", probe=True)
+        run_realtime(RunConfig(case="dual", t_max_s=1.0), options, say=lambda _line: None)
     assert not (tmp_path / "run").exists()
 
 

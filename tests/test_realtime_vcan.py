@@ -46,7 +46,7 @@ pytestmark = [
 
 
 def test_realtime_dual_capture_on_vcan0_matches_lockstep_and_candump_records_every_cycle(tmp_path):
-    from dualarm_hil.realtime.launcher import run_realtime
+    from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
     from dualarm_hil.realtime.recording import check_recording
     from dualarm_hil.system.config import RunConfig
 
@@ -69,9 +69,9 @@ def test_realtime_dual_capture_on_vcan0_matches_lockstep_and_candump_records_eve
                 assert candump.poll() is None, candump.stderr.read().decode() if candump.stderr else ""
                 # normal scheduling: under TCG the loops need most of the guest's two vCPUs even slowed down,
                 # and SCHED_FIFO loops would starve candump, the launcher's logger and the baseline beside them
-                rt = run_realtime(cfg, interface="socketcan", channel="vcan0", time_scale=TIME_SCALE,
-                                  layout=LAYOUT, out_dir=tmp_path / "run", plots=False, startup_timeout_s=900.0,
-                                  rt_priority="off")
+                rt = run_realtime(cfg, RealtimeOptions(interface="socketcan", channel="vcan0",
+                                                       time_scale=TIME_SCALE, layout=LAYOUT, out_dir=tmp_path / "run",
+                                                       plots=False, startup_timeout_s=900.0, rt_priority="off"))
             finally:
                 candump.send_signal(signal.SIGINT)
                 candump.wait(timeout=30)

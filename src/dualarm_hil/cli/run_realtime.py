@@ -173,7 +173,7 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dualarm_hil.cli import UserError, report_console
-    from dualarm_hil.realtime.launcher import run_realtime
+    from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
     from dualarm_hil.system.config import RunConfig
 
     defaults = RunConfig()
@@ -192,15 +192,15 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     try:
         with Progress(*columns, console=err, transient=True, disable=not err.is_terminal or dash is not None) as bar:
             task = bar.add_task(f"case {cfg.case}, real time", total=cfg.t_max_s)
-            result = run_realtime(cfg, interface=args.interface, channel=args.channel,
-                                  bitrate=getattr(args, "bitrate", None),
-                                  bus_kwargs=dict(args.bus_kwargs) if args.bus_kwargs else None,
-                                  can_config=args.can_config, time_scale=args.time_scale, out_dir=out,
-                                  layout=args.layout, blf=args.blf, rt_priority=args.rt_priority,
-                                  exclude=_external(args.external),
-                                  plots=not args.no_plots, progress=lambda t, _tot: bar.update(task, completed=t),
+            options = RealtimeOptions(interface=args.interface, channel=args.channel,
+                                      bitrate=getattr(args, "bitrate", None),
+                                      bus_kwargs=dict(args.bus_kwargs) if args.bus_kwargs else None,
+                                      can_config=args.can_config, time_scale=args.time_scale, out_dir=out,
+                                      layout=args.layout, blf=args.blf, rt_priority=args.rt_priority,
+                                      exclude=_external(args.external), plots=not args.no_plots, probe=args.probe)
+            result = run_realtime(cfg, options, progress=lambda t, _tot: bar.update(task, completed=t),
                                   say=lambda line: err.print(line, markup=False, highlight=False),
-                                  listeners=[dash.listener] if dash is not None else [], probe=args.probe)
+                                  listeners=[dash.listener] if dash is not None else [])
     except (BusError, ValueError) as exc:
         raise UserError(str(exc)) from None
     finally:

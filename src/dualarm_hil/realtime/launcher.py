@@ -280,46 +280,77 @@ class _Launch:
             p.killed = p.killed or p.name in killed
 
 
-def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None = None,
-                 channel: str | int | None = None, bitrate: int | None = None,
-                 bus_kwargs: dict[str, Any] | None = None, can_config: str | Path | None = None,
-                 time_scale: float = 1.0, out_dir: Path | None = None, layout: str = "per-node",
-                 blf: bool = False, rt_priority: int | str | None = "auto", plots: bool = True,
-                 exclude: Sequence[str] = (), jc_offset_us: float = JC_OFFSET_NS / 1e3,
-                 startup_timeout_s: float = 300.0, progress: ProgressFn | None = None,
-                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = (),
-                 probe: bool = False) -> RealtimeResult:
-    """Run one capture in real time on a python-can bus; write the run folder; return the summary.
+@dataclass(frozen=True)
+class RealtimeOptions:
+    """How a capture runs in real time (`run_realtime`); every field is checked when the options are made.
 
-    ``bus`` (or ``interface``/``channel``/``bitrate``/``bus_kwargs``/``can_config``, resolved by python-can's
-    rules) picks the bus; ``exclude`` names nodes real hardware provides (``planner``, ``sensors``, joints such as
-    ``A1``, whose plant joint then follows that board's telemetry). ``rt_priority``: ``"auto"`` runs the loops
-    SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
+    The bus: ``bus``, or ``interface``/``channel``/``bitrate``/``bus_kwargs``/``can_config`` resolved by python-can's
+    rules (`resolve_bus`). ``exclude`` names the nodes real hardware provides (``planner``, ``sensors``, joints
+    such as ``A1``, whose plant joint then follows that board's telemetry). ``rt_priority``: ``"auto"`` runs the
+    loops SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
     scheduling, an int that base priority (refused with the reason if not permitted). ``probe`` pins a sleeper
     above every loop on each CPU (`dualarm_hil.realtime.probe`; needs SCHED_FIFO) and judges the targets outside
-    its holds too (``timing.host_holds``). The summary has the
-    lockstep schema plus ``timing``; ``status`` is ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
+    its holds too (``timing.host_holds``).
     """
+
+    bus: BusSpec | None = None
+    interface: str | None = None
+    channel: str | int | None = None
+    bitrate: int | None = None
+    bus_kwargs: dict[str, Any] | None = None
+    can_config: str | Path | None = None
+    time_scale: float = 1.0
+    out_dir: Path | None = None
+    layout: str = "per-node"
+    blf: bool = False
+    rt_priority: int | str | None = "auto"
+    plots: bool = True
+    exclude: Sequence[str] = ()
+    jc_offset_us: float = JC_OFFSET_NS / 1e3
+    startup_timeout_s: float = 300.0
+    probe: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "time_scale", check_time_scale(self.time_scale))
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
+        bad = [x for x in self.exclude if x not in ("planner", "sensors", *JOINTS)]
+        if bad:
+            raise ValueError(f"cannot exclude {', '.join(bad)}: real hardware can stand in for planner, sensors or "
+                             f"joints {', '.join(JOINTS)}")
+        if not self.startup_timeout_s > 0:
+            raise ValueError(f"startup timeout must be > 0 s, got {self.startup_timeout_s!r}")
+
+    def bus_spec(self) -> BusSpec:
+        """The bus these options name."""
+        return self.bus or resolve_bus(self.interface, self.channel, self.bitrate, self.bus_kwargs,
+                                       config_file=self.can_config)
+
+
+def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: ProgressFn | None = None,
+                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = ()) -> RealtimeResult:
+    """Run one capture in real time on a python-can bus as ``options`` say; write the run folder; return the
+    summary.
+
+    ``progress(t_s, t_max_s)`` is called as bus time passes, ``say`` gets the start-up lines, ``listeners`` see
+    every frame on the bus (a live dashboard). The summary has the lockstep schema plus ``timing``; ``status`` is
+    ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
+    """
+    o = options or RealtimeOptions()
+    time_scale, layout, exclude, probe = o.time_scale, o.layout, o.exclude, o.probe
     from dualarm_hil.system.assembly import build_system
 
-    time_scale = check_time_scale(time_scale)
-    if layout not in LAYOUTS:
-        raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
-    bad = [x for x in exclude if x not in ("planner", "sensors", *JOINTS)]
-    if bad:
-        raise ValueError(f"cannot exclude {', '.join(bad)}: real hardware can stand in for planner, sensors or "
-                         f"joints {', '.join(JOINTS)}")
-    spec = bus or resolve_bus(interface, channel, bitrate, bus_kwargs, config_file=can_config)
+    spec = o.bus_spec()
     if spec.interface in IN_PROCESS_INTERFACES:
         raise BusError(f"the python-can '{spec.interface}' bus does not leave its process: a real-time run needs "
                        "socketcan, udp_multicast or a real adapter")
-    base_priority, scheduling = resolve_rt_priority(rt_priority, max(RT_PRIORITY_OFFSETS.values()))
+    base_priority, scheduling = resolve_rt_priority(o.rt_priority, max(RT_PRIORITY_OFFSETS.values()))
     if probe and base_priority is None:
         raise ValueError("--probe needs the loops on SCHED_FIFO (its probes must outrank them to tell the host's "
                          f"holds apart), but this run would use {scheduling.removeprefix('scheduling: ')}")
     say(spec.describe())
     say(scheduling)
-    out = out_dir or default_out_dir(cfg.case)
+    out = o.out_dir or default_out_dir(cfg.case)
     out.mkdir(parents=True, exist_ok=True)
     (out / "nodes").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -343,19 +374,19 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
         write_json(out / "run_config.json", cfg.as_dict())
         write_json(out / "jc_config.json", {n: jc_config_to_dict(c) for n, c in jc_configs_of(system).items()})
         block = block_for_plant(system.plant, f"dualarm-{run.run_id}")
-        logs = [out / "bus.log"] + ([out / "bus.blf"] if blf else [])
+        logs = [out / "bus.log"] + ([out / "bus.blf"] if o.blf else [])
         logger = BusLogger(spec, logs, listeners).start()
         procs = process_plan(layout, run_dir=out, shm=block.name, spec=spec, time_scale=time_scale,
-                             t_max_s=cfg.t_max_s, rt_priority=base_priority, jc_offset_us=jc_offset_us,
+                             t_max_s=cfg.t_max_s, rt_priority=base_priority, jc_offset_us=o.jc_offset_us,
                              exclude=exclude)
         if probe:
-            run.probes = start_probes(out / "nodes", out / "logs", cfg.t_max_s * time_scale + startup_timeout_s
+            run.probes = start_probes(out / "nodes", out / "logs", cfg.t_max_s * time_scale + o.startup_timeout_s
                                       + 60.0, run.env())
         ready_r, ready_w = os.pipe()
         try:
             run.spawn(procs, ready_w)
             os.close(ready_w)
-            run.wait_ready(ready_r, startup_timeout_s)
+            run.wait_ready(ready_r, o.startup_timeout_s)
         finally:
             os.close(ready_r)
         started_at = time.perf_counter()
@@ -409,7 +440,7 @@ def run_realtime(cfg: Any, *, bus: BusSpec | None = None, interface: str | None 
     if "PLANNER" not in nodes_of(reports) and logger is not None and epoch is not None and run.clock is not None:
         _captures_from_bus(summary, logger, run.clock, cfg, table)
     result = RealtimeResult(summary, table, out)
-    result.files = write_run_folder(out, summary, table, plots=plots)
+    result.files = write_run_folder(out, summary, table, plots=o.plots)
     return result
 
 
