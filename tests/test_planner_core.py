@@ -287,3 +287,26 @@ def test_a_handle_update_made_ahead_is_adopted_only_from_the_same_fk_and_estimat
     moved = PlanState.initial(config.estimator)
     moved.estimators["a"].update(0.001, np.zeros(3), np.eye(3))
     assert plan_cycle(inputs, moved, config, dual, prepared=prepared, updates=ahead).updates_adopted == 1
+
+
+def test_a_joint_planned_past_its_angle_range_is_held_at_the_limit(dual: Robot) -> None:
+    """Θ_d that would leave [-2π, 2π] is clipped there and the joint's planned rate set to 0 (before, the plan went
+    on past the DBC range and the command failed to encode: EncodeError out of the planner)."""
+    config = PlannerConfig()
+    first = first_plan(dual, config)
+    moving = int(np.flatnonzero(first.rates)[0])  # a joint the plan moves, and which way
+    sign = float(np.sign(first.rates[moving]))
+    at_edge = first.state.theta_d.copy()
+    at_edge[moving] = sign * (config.angle_limit_rad - 1e-6)  # its desired angle 1 µrad from the limit
+    state = dataclasses.replace(first.state, theta_d=at_edge)
+    plan = plan_cycle(measured(dual, config, t_ns=290 * MS), state, config, dual)
+    assert plan.angles[moving] == sign * config.angle_limit_rad and plan.rates[moving] == 0.0
+    others = [i for i in range(12) if i != moving]
+    assert np.all(np.abs(plan.angles[others]) < config.angle_limit_rad)
+
+
+def test_the_planners_angle_limit_is_the_dbc_setpoint_range() -> None:
+    from dualarm_hil.bus import Codec
+
+    lo, hi = Codec().spec("JC_CMD_A1").range_of("AngleSetpoint")
+    assert -lo == hi == pytest.approx(PlannerConfig().angle_limit_rad, abs=1e-4)  # the DBC rounds 2π to 6.2832

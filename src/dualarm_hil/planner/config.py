@@ -27,6 +27,9 @@ class PlannerConfig:
     damping: DampingParams = field(default_factory=DampingParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     joint_rate_limit: float = float(np.deg2rad(5.0))
+    #: Θ_d stays inside the joints' angle range, the DBC's JC_CMD_*.AngleSetpoint range [-2π, 2π] (a test checks
+    #: the two agree): a joint planned past it is held at it, so no command leaves the range (or fails to encode)
+    angle_limit_rad: float = float(2 * np.pi)
     stale_after_cycles: float = 1.5
     #: Beyond the paper: plan for the middle of the interval each command acts over (docs/planner.md).
     compensate_latency: bool = False

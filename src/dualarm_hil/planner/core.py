@@ -308,8 +308,13 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
         for k, sl in ARM_JOINTS:
             if k in captured:
                 d[sl] = 0.0  # a closed gripper holds: this arm's joints stop
-    # Step 8: the desired state at the next sample time, planned recursively
+    # Step 8: the desired state at the next sample time, planned recursively, inside the joints' angle range
     theta_d = (inputs.theta if state.theta_d is None else state.theta_d) + d * (config.cycle_ns / 1e9)
+    lim = config.angle_limit_rad
+    beyond = np.abs(theta_d) > lim
+    if beyond.any():  # held at the limit: the JC's own reference may not leave it either
+        theta_d = np.clip(theta_d, -lim, lim)
+        d[beyond] = 0.0
     modes = [HOLD if config.case == "dual" and ("a" if i < 6 else "b") in captured else TRACK for i in range(12)]
     resets = tuple(int(i) for i in np.flatnonzero(inputs.safe_hold)) if config.recover_safe_hold else ()
     for i in resets:
