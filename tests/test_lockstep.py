@@ -238,3 +238,18 @@ def test_latch_group_publishes_only_written_values_in_one_commit() -> None:
     assert (a.committed_at_ns, b.committed_at_ns) == (7, None)
     group.commit(8)  # nothing written: nothing changes
     assert a.committed_at_ns == 7
+
+
+def test_a_declared_job_is_due_on_its_grid_alone_and_bad_declarations_are_refused() -> None:
+    from dualarm_hil.component import Job, jobs_due
+
+    sync, plan = Job("sync", 250 * MS), Job("plan", 250 * MS, 40 * MS, urgent=True)
+    assert [t for t in range(0, 600 * MS, MS) if plan.due(t)] == [40 * MS, 290 * MS, 540 * MS]
+    assert sync.due(0) and sync.due(500 * MS) and not sync.due(1) and not plan.due(40 * MS - 250 * MS)
+    assert jobs_due((sync, plan), 290 * MS) == (plan,) and jobs_due((sync, plan), 7 * MS) == ()
+    with pytest.raises(ValueError, match="non-empty str name"):
+        Job("", MS)
+    with pytest.raises(TypeError, match="period_ns must be int"):
+        Job("x", 1.5)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="0 <= phase_ns < period_ns"):
+        Job("x", MS, MS)

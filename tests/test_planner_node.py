@@ -195,3 +195,21 @@ def test_preparing_before_the_release_changes_no_frame_of_a_lockstep_run(monkeyp
     assert with_prep.prepared_used == with_prep.planned - 1 > 0 and without.prepared_used == 0
     assert with_prep.estimates_prepared_used > 0 and without.estimates_prepared_used == 0
     assert log_with == log_without
+
+
+def test_the_planner_declares_sync_and_plan_per_cycle_and_says_which_is_due(robot):
+    from dualarm_hil.component import Job
+
+    cfg = PlannerConfig(cycle_ns=250 * MS, compute_ns=40 * MS)
+    node = PlannerNode(robot, cfg)
+    assert node.jobs() == (Job("sync", 250 * MS, 0, urgent=True), Job("plan", 250 * MS, 40 * MS, urgent=True),
+                           Job("heartbeat", 1000 * MS, 0))
+    assert node.jobs_at(0) == ("sync", "heartbeat") and node.jobs_at(250 * MS) == ("sync",)
+    assert node.jobs_at(40 * MS) == ("plan",) and node.jobs_at(290 * MS) == ("plan",)
+    assert node.jobs_at(1 * MS) == () and node.jobs_at(39 * MS) == () and node.jobs_at(251 * MS) == ()
+    # every tick the planner sends on is one of its declared jobs; the others only take in what arrived
+    for t in range(0, 1001 * MS, MS):
+        out = node.step(t, inputs(robot, t) if t % (125 * MS) == 10 * MS else [])
+        assert bool(out) == bool(node.jobs_at(t)), t
+    # no compute time: SYNC and the plan share the cycle start
+    assert PlannerNode(robot, PlannerConfig(compute_ns=0)).jobs_at(500 * MS) == ("sync", "plan")

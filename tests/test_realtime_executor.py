@@ -222,10 +222,11 @@ def test_loop_timing_percentiles_and_overruns():
 
 
 def test_planner_jobs_time_sync_and_commands_and_the_deadline_summary_counts_misses():
+    from dualarm_hil.component import Job
     from dualarm_hil.realtime.roles import PlannerJobs
     from dualarm_hil.realtime.summary import planner_deadlines
 
-    jobs = PlannerJobs(cycle_ns=250_000_000, compute_ns=40_000_000)
+    jobs = PlannerJobs((Job("sync", 250_000_000, 0), Job("plan", 250_000_000, 40_000_000), Job("heartbeat", 10**9)))
     # cycle 0: SYNC 0.2 ms late; commands on the bus 3 ms after the planning release, the step itself 2.5 ms
     jobs.observe(0, 1_000, 201_000, 300_000)
     jobs.observe(40_000_000, 10_000_000, 10_500_000, 13_000_000)

@@ -92,6 +92,21 @@ def test_the_planner_process_runs_only_its_urgent_releases_at_its_own_priority(m
     assert node._priority_switch(Hosted(urgent=lambda t_ns: True)) is None
 
 
+def test_the_planner_role_takes_its_urgent_releases_from_the_planner_s_declared_jobs():
+    from types import SimpleNamespace
+
+    from dualarm_hil.planner.node import PlannerConfig, PlannerNode
+    from dualarm_hil.realtime.roles import host_planner
+    from dualarm_hil.robot.params import build_robot
+
+    ms = 1_000_000
+    planner = PlannerNode(build_robot("dual"), PlannerConfig(cycle_ns=125 * ms, compute_ns=30 * ms))
+    hosted = host_planner(SimpleNamespace(planner=planner))
+    assert hosted.urgent is not None
+    assert [t for t in range(0, 300 * ms, ms) if hosted.urgent(t)] == [0, 30 * ms, 125 * ms, 155 * ms, 250 * ms,
+                                                                       280 * ms]
+
+
 def test_the_collector_watch_counts_collections_and_their_longest_pause():
     import gc
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import can
@@ -20,6 +21,42 @@ class ComponentError(RuntimeError):
         self.t_ns = t_ns
 
 
+@dataclass(frozen=True)
+class Job:
+    """One periodic job a component declares: ``name`` runs at ``phase_ns + k * period_ns`` (k >= 0).
+
+    Like a Drake LeafSystem's periodic events, a component may say which of its steps do work and which work
+    that is, instead of every caller telling them apart with ``t_ns % period`` tests of its own. A component
+    declares them with an optional ``jobs()`` method returning a tuple of `Job` (see `Component`); the component
+    alone decides what a job does, in ``step``. ``urgent`` marks a deadline-critical job: a process that runs its
+    background releases below its real-time priority runs an urgent job's release at that priority.
+    """
+
+    name: str
+    period_ns: int
+    phase_ns: int = 0
+    urgent: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"a job needs a non-empty str name, got {self.name!r}")
+        for label, value in (("period_ns", self.period_ns), ("phase_ns", self.phase_ns)):
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise TypeError(f"job {self.name!r}: {label} must be int nanoseconds, got {value!r}")
+        if self.period_ns <= 0 or not 0 <= self.phase_ns < self.period_ns:
+            raise ValueError(f"job {self.name!r}: period_ns must be > 0 and 0 <= phase_ns < period_ns, got "
+                             f"{self.period_ns} and {self.phase_ns}")
+
+    def due(self, t_ns: int) -> bool:
+        """True when an instance of this job falls at ``t_ns``."""
+        return t_ns >= self.phase_ns and (t_ns - self.phase_ns) % self.period_ns == 0
+
+
+def jobs_due(jobs: Iterable[Job], t_ns: int) -> tuple[Job, ...]:
+    """The jobs of ``jobs`` due at ``t_ns``, in declaration order (none: an idle step)."""
+    return tuple(job for job in jobs if job.due(t_ns))
+
+
 @runtime_checkable
 class Component(Protocol):
     """A node of the emulated system (plant, JC firmware, planner, sensor, controller).
@@ -27,6 +64,11 @@ class Component(Protocol):
     The executor calls ``step(t_ns, rx)`` at ``phase_ns + k * period_ns`` with every CAN frame delivered to the
     node since its previous step (in delivery order) and sends the frames it returns. ``step`` must not read any
     clock nor draw randomness from anything but a generator handed to the component at construction.
+
+    A component may also have a ``jobs() -> tuple[Job, ...]`` method declaring its periodic jobs (every instant
+    of a job is one of its step instants; a step may do several jobs, or none and only take in frames): who
+    times, schedules or prioritises its steps asks which jobs a step at ``t_ns`` does (`jobs_due`) instead of
+    repeating the component's own phase tests. Without one, every step is the component's single job.
     """
 
     name: str

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.bus import Codec, E2ESender
+from dualarm_hil.component import Job, jobs_due
 from dualarm_hil.nodes.common import NodeBase
 from dualarm_hil.planner.config import PlannerConfig
 from dualarm_hil.planner.core import (
@@ -127,6 +128,21 @@ class PlannerNode(NodeBase):
         self.cycle = 0
         self.mission_arms = config.mission_arms
         self.log: list[dict] = []
+        #: the jobs of each cycle (`jobs`): SYNC at its start, the plan compute_ns later, and the heartbeat
+        self._jobs = (Job("sync", config.cycle_ns, 0, urgent=True),
+                      Job("plan", config.cycle_ns, config.compute_ns, urgent=True),
+                      Job("heartbeat", self.heartbeat_period_ns, 0))
+
+    def jobs(self) -> tuple[Job, ...]:
+        """The planner's periodic jobs: ``sync`` at each cycle start t_k and ``plan`` at t_k + compute_ns, both
+        deadline-critical (``urgent``), and ``heartbeat`` once per heartbeat period (it rides on a SYNC when the
+        cycle divides the heartbeat period). Every other tick only takes in what arrived."""
+        return self._jobs
+
+    def jobs_at(self, t_ns: int) -> tuple[str, ...]:
+        """The names of the jobs due at ``t_ns``, in the order of `jobs` (both ``sync`` and ``plan`` when
+        compute_ns is 0; none on an idle tick): what the real-time roles ask instead of testing phases."""
+        return tuple(job.name for job in jobs_due(self._jobs, t_ns))
 
     @property
     def estimators(self) -> dict[str, HandleEstimator]:
@@ -180,23 +196,23 @@ class PlannerNode(NodeBase):
     # ---- the cycle --------------------------------------------------------------------------------------------
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
-        """SYNC at the cycle start; plan and command compute_ns later."""
-        phase = t_ns % self.config.cycle_ns
-        if not rx and phase != 0 and phase != self.config.compute_ns and t_ns < self._next_heartbeat_ns:
+        """SYNC at the cycle start; plan and command compute_ns later (the jobs of `jobs`)."""
+        due = self.jobs_at(t_ns)
+        if not rx and not due and t_ns < self._next_heartbeat_ns:
             return []  # an idle tick (most of them): nothing arrived, nothing due
         if rx:
             self._absorb(rx, t_ns)
-            if phase < self.config.compute_ns:
+            if t_ns % self.config.cycle_ns < self.config.compute_ns:  # before this cycle's plan
                 self._prepare(t_ns)
                 self._prepare_estimates()
         out: list[can.Message] = []
         ts = t_ns / 1e9
-        if phase == 0:
+        if "sync" in due:
             self.cycle = t_ns // self.config.cycle_ns
             self.stats.cycles += 1
             out.append(self.codec.encode("SYNC", {"CycleCounter": self.cycle % (1 << 24), "PlannerTime": ts},
                                          timestamp=ts))
-        if phase == self.config.compute_ns:
+        if "plan" in due:
             out.extend(self._plan(t_ns))
         return out + self.heartbeat(t_ns)
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from dualarm_hil.component import Job
 from dualarm_hil.realtime.shm import WireBlock
 from dualarm_hil.realtime.shm_wires import JOINTS, NowFn, SharedGripperWire, SharedJointWire, SharedWheelWire
 from dualarm_hil.system.reports import jc_report, planner_report, sensor_reports
@@ -136,20 +137,27 @@ def host_plant(system: Any, cfg: Any, block: WireBlock, follow: Sequence[str] = 
 
 
 class PlannerJobs:
-    """Wall-clock timing of the planner's two jobs per cycle: SYNC at t_k and the commands at t_k + compute."""
+    """Wall-clock timing of the planner's two jobs per cycle: SYNC at t_k and the commands at t_k + compute.
 
-    def __init__(self, cycle_ns: int, compute_ns: int) -> None:
-        self.cycle_ns, self.compute_ns = cycle_ns, compute_ns
+    Which job a step is, the planner's declared jobs say (`PlannerNode.jobs`: ``sync`` and ``plan``, one each per
+    cycle); this only times them."""
+
+    def __init__(self, jobs: Sequence[Job]) -> None:
+        by_name = {job.name: job for job in jobs}
+        if "sync" not in by_name or "plan" not in by_name:
+            raise ValueError(f"the planner declares no sync and plan jobs: {sorted(by_name)}")
+        self.sync, self.plan = by_name["sync"], by_name["plan"]
+        self.cycle_ns = self.sync.period_ns
         #: cycle -> [SYNC step start − release, commands on the bus − planning release, the planning step's own
         #: duration (start to commands on the bus)] (ns)
         self.jobs: dict[int, list[int | None]] = {}
 
     def observe(self, release_ns: int, release_mono_ns: int, start_ns: int, end_ns: int) -> None:
         """An executor ``after_step`` hook."""
-        k, phase = divmod(release_ns, self.cycle_ns)
-        if phase == 0:
+        k = release_ns // self.cycle_ns
+        if self.sync.due(release_ns):
             self.jobs[k] = [start_ns - release_mono_ns, None, None]
-        elif phase == self.compute_ns and k in self.jobs:
+        if self.plan.due(release_ns) and k in self.jobs:
             self.jobs[k][1] = end_ns - release_mono_ns
             self.jobs[k][2] = end_ns - start_ns
 
@@ -157,15 +165,15 @@ class PlannerJobs:
 def host_planner(system: Any) -> Hosted:
     """The 4 Hz planner node, with the timing of its SYNC and command jobs."""
     planner = system.planner
-    jobs = PlannerJobs(planner.config.cycle_ns, planner.config.compute_ns)
+    jobs = PlannerJobs(planner.jobs())
 
     def report(_out: Path | None) -> dict[str, Any]:
         cycles = sorted(jobs.jobs)
         return {"PLANNER": {**planner_report(planner), "jobs": [jobs.jobs[k] for k in cycles], "job_cycles": cycles}}
 
-    cycle_ns, compute_ns = planner.config.cycle_ns, planner.config.compute_ns
+    urgent_jobs = [job for job in planner.jobs() if job.urgent]  # SYNC and plan (the planner has no offset)
     return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report],
-                  urgent=lambda t_ns: t_ns % cycle_ns in (0, compute_ns))
+                  urgent=lambda t_ns: any(job.due(t_ns) for job in urgent_jobs))
 
 
 def host_sensors(system: Any, block: WireBlock, now_ns: NowFn) -> Hosted:
