@@ -253,3 +253,45 @@ def test_a_declared_job_is_due_on_its_grid_alone_and_bad_declarations_are_refuse
         Job("x", 1.5)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="0 <= phase_ns < period_ns"):
         Job("x", MS, MS)
+
+
+class Jobbed(Recorder):
+    """A Recorder that declares its jobs: ``a`` every 10 ms and ``b`` 4 ms after each."""
+
+    def __init__(self, name: str, jobs=None) -> None:
+        super().__init__(name, MS)
+        from dualarm_hil.component import Job
+
+        self._jobs = (Job("a", 10 * MS), Job("b", 10 * MS, 4 * MS)) if jobs is None else jobs
+
+    def jobs(self):
+        return self._jobs
+
+
+def test_a_component_with_declared_jobs_is_stepped_at_its_job_instants_and_when_frames_wait() -> None:
+    ex = LockstepExecutor(IdealChannel())
+    jobbed, plain = Jobbed("jobbed"), Recorder("plain", MS)
+    sender = Recorder("sender", 100 * MS, 5 * MS, send=lambda t: [frame(0x10)])
+    for c in (jobbed, plain, sender):
+        ex.add(c)
+    stats = ex.run_until(20 * MS)
+    # the frame sent at 5 ms is taken in at the next tick, 6 ms; every other tick of "jobbed" is skipped
+    assert jobbed.steps == [0, 4 * MS, 6 * MS, 10 * MS, 14 * MS, 20 * MS]
+    assert jobbed.rx == [(6 * MS, 0x10, 0.005)]
+    assert plain.steps == [k * MS for k in range(21)]  # no declared jobs: every step, as before
+    assert stats.steps == 6 + 21 + 1 and stats.idle == 21 - 6
+    timing = ex.job_timing()
+    assert list(timing) == ["jobbed"] and timing["jobbed"]["a"]["steps"] == 3 and timing["jobbed"]["b"]["steps"] == 2
+
+
+def test_declared_jobs_off_the_component_s_steps_or_twice_named_are_refused() -> None:
+    from dualarm_hil.component import Job
+
+    ex = LockstepExecutor(IdealChannel())
+    with pytest.raises(ValueError, match="not on the component's steps"):
+        ex.add(Jobbed("off-grid", (Job("a", 10 * MS, MS // 2),)))
+    with pytest.raises(ValueError, match="declares job 'a' twice"):
+        ex.add(Jobbed("twice", (Job("a", 10 * MS), Job("a", 20 * MS))))
+    with pytest.raises(TypeError, match="must return Job records"):
+        ex.add(Jobbed("bad", ("a",)))
+    assert ex.components == ()

@@ -5,21 +5,28 @@ sequence). All components due at one instant are stepped against the inputs as t
 their received frames were delivered earlier, their latched wires were committed earlier, and what they send
 or write is handed to the channel and committed only after the last of them has stepped. The results thus do
 not depend on the order components were added or stepped in.
+
+A component that declares its periodic jobs (``jobs()``, `dualarm_hil.component.Job`) is stepped at an instant of
+its grid only when a job of it is due there or frames are waiting for it: its other steps would only return, so
+they are skipped (the component promises that a step with no frames and no job due does nothing). The steps
+that do a job are timed per job (`LockstepExecutor.job_timing`, wall clock; virtual time is unaffected).
 """
 
 from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from time import perf_counter_ns
 from types import TracebackType
 
 import can
 import numpy as np
 
 from dualarm_hil.bus.channel import Channel
-from dualarm_hil.component import Component, ComponentError
+from dualarm_hil.component import Component, ComponentError, Job, jobs_due
 from dualarm_hil.executors.latch import Latch, SupportsLatch
+from dualarm_hil.executors.timing import JobTimes
 
 #: Nanoseconds per simulated millisecond.
 NS_PER_MS = 1_000_000
@@ -34,9 +41,11 @@ class RunStats:
 
     t_ns: int
     instants: int
+    #: steps called (the idle steps of components with declared jobs are skipped, and counted in ``idle``)
     steps: int
     frames_sent: int
     stopped: bool
+    idle: int = 0
 
 
 @dataclass(eq=False)
@@ -46,6 +55,9 @@ class _Slot:
     period_ns: int
     priority: int
     can_node: bool
+    #: the component's declared jobs (none: every step is stepped), and the wall time of the steps doing each
+    jobs: tuple[Job, ...] = ()
+    times: dict[str, JobTimes] = field(default_factory=dict)
 
 
 @dataclass(eq=False)
@@ -73,6 +85,29 @@ def _check_timing(component: Component) -> tuple[int, int]:
     if not callable(getattr(component, "step", None)):
         raise TypeError(f"component {name!r} has no step(t_ns, rx) method")
     return period, phase
+
+
+def _check_jobs(component: Component, period: int, phase: int) -> tuple[Job, ...]:
+    """The component's declared jobs (``()`` without a ``jobs()`` method), each checked to be a `Job` with a
+    name of its own whose every instant is one of the component's steps (else it would never be run)."""
+    declare = getattr(component, "jobs", None)
+    if declare is None:
+        return ()
+    name = component.name
+    if not callable(declare):
+        raise TypeError(f"component {name!r}: jobs must be a method returning its Jobs, got {declare!r}")
+    jobs = tuple(declare())
+    seen: set[str] = set()
+    for job in jobs:
+        if not isinstance(job, Job):
+            raise TypeError(f"component {name!r}: jobs() must return Job records, got {job!r}")
+        if job.name in seen:
+            raise ValueError(f"component {name!r} declares job {job.name!r} twice")
+        seen.add(job.name)
+        if job.period_ns % period or job.phase_ns < phase or (job.phase_ns - phase) % period:
+            raise ValueError(f"component {name!r}: job {job.name!r} ({job.phase_ns} + k * {job.period_ns} ns) is "
+                             f"not on the component's steps ({phase} + k * {period} ns)")
+    return jobs
 
 
 class LockstepExecutor:
@@ -107,6 +142,11 @@ class LockstepExecutor:
         """Names of the components, in the order they were added."""
         return tuple(self._slots)
 
+    def job_timing(self) -> dict[str, dict[str, dict[str, float]]]:
+        """Per component with declared jobs, per job: the steps that did it, their mean and longest wall-clock
+        duration [µs] (a step doing two jobs counts for both)."""
+        return {s.name: {job: t.summary() for job, t in s.times.items()} for s in self._slots.values() if s.jobs}
+
     def add(
         self, component: Component, *, priority: int = 0, can_node: bool = True, receive_own: bool = False
     ) -> None:
@@ -114,9 +154,12 @@ class LockstepExecutor:
 
         ``priority`` orders components due at the same instant (lower first) and the frames they send in
         that instant; ``can_node=False`` adds a component with no CAN port (the plant): it gets no frames
-        and must return none. ``receive_own`` lets a node receive the frames it sends.
+        and must return none. ``receive_own`` lets a node receive the frames it sends. A component with a
+        ``jobs()`` method is stepped only where a declared job is due or frames wait (see the module's rule);
+        every job must fall on its steps.
         """
         period, phase = _check_timing(component)
+        jobs = _check_jobs(component, period, phase)
         if not isinstance(priority, int):
             raise TypeError(f"component {component.name!r}: priority must be int, got {priority!r}")
         if component.name in self._slots:
@@ -124,7 +167,8 @@ class LockstepExecutor:
         first = phase
         if self._started and first <= self._now:
             first += ((self._now - phase) // period + 1) * period
-        slot = _Slot(component, component.name, period, priority, can_node)
+        slot = _Slot(component, component.name, period, priority, can_node, jobs,
+                     {job.name: JobTimes() for job in jobs})
         if can_node:
             self.channel.attach(component.name, receive_own=receive_own)
         self._slots[component.name] = slot
@@ -179,7 +223,7 @@ class LockstepExecutor:
         self._started = True
         heap, channel, latches, shuffle = self._heap, self.channel, self._latches, self._shuffle
         take_rx = channel.take_rx
-        instants = steps = frames_sent = 0
+        instants = steps = frames_sent = idle = 0
         stopped = False
         next_mark = (self._now // progress_every_ns + 1) * progress_every_ns
         try:
@@ -202,16 +246,25 @@ class LockstepExecutor:
                             slots = [slots[i] for i in shuffle.permutation(len(slots))]
                         for slot in slots:
                             rx = take_rx(slot.name) if slot.can_node else []
+                            due = jobs_due(slot.jobs, t) if slot.jobs else ()
+                            if slot.jobs and not due and not rx:
+                                idle += 1  # nothing arrived, no job due: the step would only return
+                                continue
+                            start = perf_counter_ns() if due else 0
                             try:
                                 out = slot.component.step(t, rx)
                             except Exception as exc:
                                 raise ComponentError(slot.name, t, f"step raised {exc!r}") from exc
+                            if due:
+                                took = perf_counter_ns() - start
+                                for job in due:
+                                    slot.times[job.name].record(took)
+                            steps += 1
                             if out:
                                 if not isinstance(out, list | tuple) or not slot.can_node:
                                     what = "frames but has no CAN port" if not slot.can_node else repr(type(out))
                                     raise ComponentError(slot.name, t, f"step returned {what}")
                                 outputs.append((slot.priority, slot.name, out))
-                        steps += len(slots)
                         self._push(t + cohort.period_ns, cohort)
                     if outputs:
                         outputs.sort(key=lambda item: (item[0], item[1]))
@@ -239,7 +292,7 @@ class LockstepExecutor:
             raise
         finally:
             channel.flush()
-        return RunStats(self._now, instants, steps, frames_sent, stopped)
+        return RunStats(self._now, instants, steps, frames_sent, stopped, idle)
 
     def close(self) -> None:
         """Flush and close the channel's log."""

@@ -75,3 +75,27 @@ class LoopTiming:
             "max_step_us": self.max_duration_ns / 1e3,
             "lateness_max_by_second_us": [round(v / 1e3, 1) for v in self.per_second_max],
         }
+
+
+class JobTimes:
+    """Wall-clock durations of the steps that did one declared job (`dualarm_hil.component.Job`) of a component
+    in lockstep, where virtual time has no lateness to measure: how many, their mean and the longest."""
+
+    __slots__ = ("steps", "total_ns", "max_ns")
+
+    def __init__(self) -> None:
+        self.steps = 0
+        self.total_ns = 0
+        self.max_ns = 0
+
+    def record(self, duration_ns: int) -> None:
+        """One step that did the job, lasting ``duration_ns`` (wall ns)."""
+        self.steps += 1
+        self.total_ns += duration_ns
+        if duration_ns > self.max_ns:
+            self.max_ns = duration_ns
+
+    def summary(self) -> dict[str, Any]:
+        """Steps, mean and longest duration [µs]."""
+        return {"steps": self.steps, "mean_us": self.total_ns / self.steps / 1e3 if self.steps else 0.0,
+                "max_us": self.max_ns / 1e3}
