@@ -14,6 +14,7 @@ from pathlib import Path
 
 import can
 import pytest
+from interrupts import default_sigint
 
 from dualarm_hil.bus import load_database
 from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
@@ -128,9 +129,10 @@ def test_sigint_mid_capture_leaves_a_log_an_interrupted_summary_and_no_process(t
     cmd = [sys.executable, "-m", "dualarm_hil", "run", "--realtime", "--interface", "udp_multicast",
            "--bus-kwargs", f"port={udp_port()['port']}", "--time-scale", "2", "--out", str(out), "--no-plots",
            "--json"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
+                            preexec_fn=default_sigint)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a wait for the capture to be under way; the bound only stops a hang
         log = out / "bus.log"
         while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20_000):
             time.sleep(0.2)  # wait until the capture is under way (the logger flushes every 0.5 s)

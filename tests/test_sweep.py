@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from interrupts import default_sigint
 
 from dualarm_hil.cli import main
 from dualarm_hil.sweep import rows as rows_module
@@ -222,7 +223,7 @@ def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_p
     argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--workers", "2", "--no-plots", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, "-c", SWEEP_WITH_ENDLESS_RUNS, str(tmp_path), *argv],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "SWEEP_STAND_IN_DIR": str(started)})
+                            env={**os.environ, "SWEEP_STAND_IN_DIR": str(started)}, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 240  # only so that a broken sweep cannot hang the suite
         while time.monotonic() < deadline and not (

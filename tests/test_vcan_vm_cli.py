@@ -17,6 +17,7 @@ from pathlib import Path
 from types import ModuleType
 
 import pytest
+from interrupts import default_sigint
 
 pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
@@ -165,7 +166,7 @@ def test_guest_setup_failure_and_crash_are_reported_as_125(fake_host: dict[str, 
 def test_ctrl_c_kills_qemu_and_exits_130(fake_host: dict[str, str], tmp_path: Path) -> None:
     fake_host["FAKE_QEMU_MODE"] = "slow"
     proc = subprocess.Popen([str(VCAN_VM), "--", "sleep", "600"], env=fake_host, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     pidfile = tmp_path / "qemu.pid"
     deadline = time.monotonic() + 60  # the guest is up (the tool's signal handlers are set before it starts)
     while not pidfile.exists() and time.monotonic() < deadline:

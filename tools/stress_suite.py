@@ -65,6 +65,12 @@ def closing_line(output: str) -> str:
     return lines[-1] if lines else "(no output)"
 
 
+def _as_from_a_terminal() -> None:
+    """The suite's SIGINT as a terminal gives it: a shell starts a background job (``nohup … &``) with SIGINT
+    ignored, and the ignore would reach every test's subprocess."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def main(argv: list[str] | None = None) -> int:
     args, extra = parse_args(argv)
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
@@ -85,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(1, args.runs + 1):
             t0 = time.monotonic()
             proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                  check=False)
+                                  check=False, preexec_fn=_as_from_a_terminal)
             wall = time.monotonic() - t0
             run = {"run": k, "exit": proc.returncode, "wall_s": round(wall, 1), "result": closing_line(proc.stdout)}
             runs.append(run)
