@@ -253,3 +253,43 @@ def test_loop_targets_say_which_target_a_run_missed():
     # a run with its JCs on real boards and the planner elsewhere has nothing to judge
     assert loop_targets({"loops": 0}, {"cycles": 0, "missed": None}) == {"jc_p99": None, "jc_overruns": None,
                                                                         "planner_deadlines": None}
+
+
+class JobbedRecorder(Recorder):
+    """A Recorder that declares an urgent job ``sync`` every 10 ms and a job ``plan`` 4 ms after each."""
+
+    def jobs(self):
+        from dualarm_hil.component import Job
+
+        return (Job("sync", 10 * MS, 0, urgent=True), Job("plan", 10 * MS, 4 * MS))
+
+
+def test_declared_jobs_are_timed_each_on_its_own_releases_and_say_which_releases_are_urgent():
+    clock, tb = manual_clock()
+    jobbed = JobbedRecorder("jobbed", MS, tb, step_ns=100_000, slow_at=frozenset({14}), slow_ns=3 * MS)
+    plain = Recorder("plain", MS, tb)
+    ex = RealtimeExecutor(None, clock)
+    ex.add(jobbed, can_node=False, offset_ns=MS // 2)
+    ex.add(plain, can_node=False)
+    ex.run(until_ns=20 * MS)
+    assert [c[0] for c in jobbed.calls] == [k * MS for k in range(21)]  # every release is still run
+    timing = ex.job_timing()
+    assert list(timing) == ["jobbed"] and timing["jobbed"]["sync"]["cycles"] == 3
+    plan = timing["jobbed"]["plan"]
+    assert plan["cycles"] == 2 and plan["max_step_us"] == 3000.0 and plan["overruns"] == 0  # the 14 ms plan
+    assert timing["jobbed"]["sync"]["max_step_us"] == 100.0
+    # urgent: the sync releases, at their offset; plan is not urgent, a plain component has no jobs
+    assert [t for t in range(0, 21 * MS, MS // 2) if ex.urgent(t)] == [MS // 2, 10 * MS + MS // 2,
+                                                                       20 * MS + MS // 2]
+
+
+def test_declared_jobs_off_a_component_s_releases_are_refused():
+    from dualarm_hil.component import Job
+
+    class OffGrid(Recorder):
+        def jobs(self):
+            return (Job("x", 10 * MS, MS // 2),)
+
+    clock, tb = manual_clock()
+    with pytest.raises(ValueError, match="not on the component's steps"):
+        RealtimeExecutor(None, clock).add(OffGrid("off", MS, tb), can_node=False)

@@ -57,6 +57,30 @@ def jobs_due(jobs: Iterable[Job], t_ns: int) -> tuple[Job, ...]:
     return tuple(job for job in jobs if job.due(t_ns))
 
 
+def declared_jobs(component: object, period: int, phase: int) -> tuple[Job, ...]:
+    """The declared jobs of a component stepped at ``phase + k * period`` (``()`` without a ``jobs()`` method),
+    each checked to be a `Job` with a name of its own whose every instant is one of the component's steps (else
+    it would never be run): what both executors check on add."""
+    declare = getattr(component, "jobs", None)
+    if declare is None:
+        return ()
+    name = getattr(component, "name", component)
+    if not callable(declare):
+        raise TypeError(f"component {name!r}: jobs must be a method returning its Jobs, got {declare!r}")
+    jobs = tuple(declare())
+    seen: set[str] = set()
+    for job in jobs:
+        if not isinstance(job, Job):
+            raise TypeError(f"component {name!r}: jobs() must return Job records, got {job!r}")
+        if job.name in seen:
+            raise ValueError(f"component {name!r} declares job {job.name!r} twice")
+        seen.add(job.name)
+        if job.period_ns % period or job.phase_ns < phase or (job.phase_ns - phase) % period:
+            raise ValueError(f"component {name!r}: job {job.name!r} ({job.phase_ns} + k * {job.period_ns} ns) is "
+                             f"not on the component's steps ({phase} + k * {period} ns)")
+    return jobs
+
+
 @runtime_checkable
 class Component(Protocol):
     """A node of the emulated system (plant, JC firmware, planner, sensor, controller).

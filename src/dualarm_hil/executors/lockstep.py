@@ -24,7 +24,7 @@ import can
 import numpy as np
 
 from dualarm_hil.bus.channel import Channel
-from dualarm_hil.component import Component, ComponentError, Job, jobs_due
+from dualarm_hil.component import Component, ComponentError, Job, declared_jobs, jobs_due
 from dualarm_hil.executors.latch import Latch, SupportsLatch
 from dualarm_hil.executors.timing import JobTimes
 
@@ -87,29 +87,6 @@ def _check_timing(component: Component) -> tuple[int, int]:
     return period, phase
 
 
-def _check_jobs(component: Component, period: int, phase: int) -> tuple[Job, ...]:
-    """The component's declared jobs (``()`` without a ``jobs()`` method), each checked to be a `Job` with a
-    name of its own whose every instant is one of the component's steps (else it would never be run)."""
-    declare = getattr(component, "jobs", None)
-    if declare is None:
-        return ()
-    name = component.name
-    if not callable(declare):
-        raise TypeError(f"component {name!r}: jobs must be a method returning its Jobs, got {declare!r}")
-    jobs = tuple(declare())
-    seen: set[str] = set()
-    for job in jobs:
-        if not isinstance(job, Job):
-            raise TypeError(f"component {name!r}: jobs() must return Job records, got {job!r}")
-        if job.name in seen:
-            raise ValueError(f"component {name!r} declares job {job.name!r} twice")
-        seen.add(job.name)
-        if job.period_ns % period or job.phase_ns < phase or (job.phase_ns - phase) % period:
-            raise ValueError(f"component {name!r}: job {job.name!r} ({job.phase_ns} + k * {job.period_ns} ns) is "
-                             f"not on the component's steps ({phase} + k * {period} ns)")
-    return jobs
-
-
 class LockstepExecutor:
     """Runs components and a channel deterministically in virtual time.
 
@@ -159,7 +136,7 @@ class LockstepExecutor:
         every job must fall on its steps.
         """
         period, phase = _check_timing(component)
-        jobs = _check_jobs(component, period, phase)
+        jobs = declared_jobs(component, period, phase)
         if not isinstance(priority, int):
             raise TypeError(f"component {component.name!r}: priority must be int, got {priority!r}")
         if component.name in self._slots:

@@ -12,6 +12,11 @@ process that fell behind runs the missed releases back to back until it has caug
 
 Same contract as the lockstep executor (`docs/executors.md`); unlike it, inputs are what had arrived by the
 wall-clock instant, so a run is not reproducible bit for bit.
+
+A component that declares its periodic jobs (``jobs()``, `dualarm_hil.component.Job`) still has every release
+run (its loop's lateness is measured at each one), and each job is timed on its own (`RealtimeExecutor.job_timing`,
+a `LoopTiming` per job over the releases that do it); `RealtimeExecutor.urgent` says whether a release does an
+urgent job (the priority a process needs for it).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import Any, Protocol
 
 import can
 
-from dualarm_hil.component import ComponentError
+from dualarm_hil.component import ComponentError, Job, declared_jobs, jobs_due
 from dualarm_hil.executors.clock import SYSTEM_TIME, RunClock, Timebase
 from dualarm_hil.executors.timing import LoopTiming
 
@@ -65,6 +70,9 @@ class _Slot:
     can_node: bool
     timing: LoopTiming
     after_step: Callable[[int, int, int, int], None] | None = None
+    #: the component's declared jobs, and the timing of the releases that do each
+    jobs: tuple[Job, ...] = ()
+    job_timing: dict[str, LoopTiming] = field(default_factory=dict)
     inbox: list[can.Message] = field(default_factory=list)
     k: int = 0
 
@@ -140,8 +148,10 @@ class RealtimeExecutor:
             raise ValueError(f"component {name!r}: period_ns must be > 0, phase_ns and offset_ns >= 0")
         if can_node and self.port is None:
             raise ValueError(f"component {name!r} is a CAN node but this executor has no bus")
+        jobs = declared_jobs(component, period, phase)
+        job_timing = {job.name: LoopTiming(self.clock.wall_period_ns(job.period_ns)) for job in jobs}
         self._slots.append(_Slot(component, name, period, phase + offset_ns, offset_ns, priority, can_node,
-                                 LoopTiming(self.clock.wall_period_ns(period)), after_step))
+                                 LoopTiming(self.clock.wall_period_ns(period)), after_step, jobs, job_timing))
 
     @property
     def components(self) -> list[Any]:
@@ -151,6 +161,16 @@ class RealtimeExecutor:
     def timing(self) -> dict[str, dict[str, Any]]:
         """Per component: cycles, lateness p50/p99/max [µs], overruns (see `dualarm_hil.executors.timing`)."""
         return {s.name: s.timing.summary() for s in self._slots}
+
+    def job_timing(self) -> dict[str, dict[str, dict[str, Any]]]:
+        """Per component with declared jobs, per job: the `timing` summary over the releases doing that job (a
+        release doing two jobs counts for both; an overrun is the job's step ending after its next release)."""
+        return {s.name: {job: t.summary() for job, t in s.job_timing.items()} for s in self._slots if s.jobs}
+
+    def urgent(self, release_ns: int) -> bool:
+        """True when a component releases an urgent declared job at ``release_ns`` (bus ns, offsets included):
+        the process must wake for it at its own real-time priority."""
+        return any(job.urgent for s in self._slots if s.jobs for job in jobs_due(s.jobs, release_ns - s.offset_ns))
 
     def traces(self) -> dict[str, dict[str, Any]]:
         """Per component, every cycle's lateness and step duration (wall ns, in release order) with the grid it was
@@ -220,6 +240,9 @@ class RealtimeExecutor:
                     self._send(slot, release, out)
                 end = mono()
                 slot.timing.record(target, start, end)
+                if slot.jobs:
+                    for job in jobs_due(slot.jobs, release - slot.offset_ns):
+                        slot.job_timing[job.name].record(target, start, end)
                 if slot.after_step is not None:
                     slot.after_step(release - slot.offset_ns, target, start, end)
                 slot.k += 1
