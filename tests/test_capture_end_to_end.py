@@ -123,7 +123,7 @@ def test_another_seed_changes_the_sensor_noise_and_so_the_log(tmp_path):
 
 
 def test_run_json_has_the_promised_keys(tmp_path, capsys):
-    assert main(["run", "--t-max", "1", "--json", "--no-plots", "--out", str(tmp_path)]) == 0
+    assert main(["run", "--t-max", "1", "--json", "--no-plots", "--out", str(tmp_path)]) == 3  # ended, no capture
     s = json.loads(capsys.readouterr().out)
     for key in ("case", "captured", "capture_time_s", "sim_time_s", "wall_time_s", "base_position_change_m",
                 "base_attitude_change_deg", "max_base_position_deviation_m", "max_base_attitude_deviation_deg",
@@ -151,3 +151,54 @@ def test_camera_halves_reordered_by_jitter_are_still_paired():
     """With per-frame jitter a camera's ATT frame can overtake its POS frame; the measurement must not be lost."""
     s = run_capture(RunConfig(case="dual", jitter_us=500, t_max_s=5.0), plots=False).summary
     assert s["planner"]["max_input_age_ms"]["CAM_A"] < 100
+
+
+def test_the_exit_status_says_how_the_run_ended(tmp_path, capsys):
+    """0 captured, 3 ended without capture, 1 failed (error on stderr), 130 interrupted (README, run --help)."""
+    from dualarm_hil.cli.summary_table import exit_status
+
+    assert main(["run", "--case", "balance", "--no-plots", "--json", "--out", str(tmp_path / "b")]) == 0
+    assert json.loads(capsys.readouterr().out)["captured"] is True
+    assert exit_status({"status": "completed", "captured": False}) == 3
+    assert exit_status({"status": "interrupted", "captured": False}) == 130
+    assert exit_status({"status": "failed", "captured": False, "error": "ComponentError: boom"}) == 1
+    assert "error: ComponentError: boom" in capsys.readouterr().err
+    assert exit_status({"status": "completed", "captured": True}) == 0
+
+
+@pytest.mark.timing
+def test_sigterm_of_a_lockstep_run_writes_what_sigint_writes(tmp_path):
+    """SIGTERM mid-run (held to real time by --pace 1): summary.json says interrupted, trajectories and the log
+    are there, exit 130."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from interrupts import default_sigint
+
+    out = tmp_path / "run"
+    root = Path(__file__).resolve().parents[1]
+    path = [str(root / "src"), str(root), os.environ.get("PYTHONPATH", "")]  # this checkout's code, as the test's
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+    proc = subprocess.Popen([sys.executable, "-m", "dualarm_hil", "run", "--t-max", "60", "--pace", "1", "--no-plots",
+                             "--json", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, preexec_fn=default_sigint)
+    try:
+        deadline = time.monotonic() + 300  # a wait for the run to be under way; the bound only stops a hang
+        log = out / "bus.log"
+        while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 20_000):
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and 0 < summary["sim_time_s"] < 60
+    assert json.loads(stdout)["status"] == "interrupted"
+    rows = (out / "trajectories.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s") and len(rows) > 2

@@ -33,7 +33,7 @@ def test_listeners_see_every_logged_frame_in_order(tmp_path):
 
 
 def test_run_with_dashboard_shows_the_final_screen(tmp_path, capsys):
-    assert main(["run", "--t-max", "1", "--dashboard", "--no-plots", "--out", str(tmp_path)]) == 0
+    assert main(["run", "--t-max", "1", "--dashboard", "--no-plots", "--out", str(tmp_path)]) == 3  # no capture
     out = capsys.readouterr().out
     assert "dualarm-hil dashboard" in out and "OPERATIONAL" in out
     assert "capture run" in out
@@ -41,7 +41,7 @@ def test_run_with_dashboard_shows_the_final_screen(tmp_path, capsys):
 
 def test_pace_holds_the_run_to_the_asked_speed(tmp_path):
     t0 = time.monotonic()
-    assert main(["run", "--t-max", "0.5", "--pace", "2", "--no-plots", "--json", "--out", str(tmp_path)]) == 0
+    assert main(["run", "--t-max", "0.5", "--pace", "2", "--no-plots", "--json", "--out", str(tmp_path)]) == 3
     assert time.monotonic() - t0 >= 0.25  # 0.5 simulated s at 2x real time cannot take less than 0.25 s
 
 

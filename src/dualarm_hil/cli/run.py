@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from dualarm_hil.cli import UserError, report_console
-from dualarm_hil.cli.summary_table import print_summary
+from dualarm_hil.cli.summary_table import EXIT_STATUS_HELP, exit_status, print_summary
 
 HELP = "run a capture (case dual: Sect. 4.2, case balance: Sect. 4.3) and write a run folder"
 
@@ -53,6 +56,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     from dualarm_hil.system.config import RunConfig
 
     d = RunConfig()
+    p.epilog = EXIT_STATUS_HELP
     g = p.add_argument_group("scenario")
     g.add_argument("--case", choices=("dual", "balance"), default=d.case,
                    help="dual: both arms capture, base free-floating (Sect. 4.2); balance: arm-a captures, arm-b "
@@ -161,6 +165,24 @@ def bus_options(args: argparse.Namespace) -> dict[str, Any]:
             "jc_watchdog_periods": args.jc_watchdog_periods, "recover_safe_hold": args.recover_safe_hold}
 
 
+@contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM stops the run as Ctrl-C does (the run writes its folder and ends ``interrupted``), in the main
+    thread; elsewhere nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 class Pacer:
     """Holds virtual time to ``factor`` × real time (None: as fast as possible)."""
 
@@ -208,8 +230,9 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(task, completed=t)
                 pace.wait_for(t)
 
-            result = run_capture(cfg, out_dir=out, plots=not args.no_plots, progress=progress,
-                                 listeners=[dash.listener] if dash is not None else [])
+            with sigterm_interrupts():
+                result = run_capture(cfg, out_dir=out, plots=not args.no_plots, progress=progress,
+                                     listeners=[dash.listener] if dash is not None else [])
     finally:
         if dash is not None:
             dash.stop()
@@ -217,10 +240,4 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result.summary))
     else:
         print_summary(result.summary, out, report_console())
-    status = result.summary["status"]
-    if status == "interrupted":
-        return 130
-    if status == "failed":
-        print(f"dualarm-hil run: error: {result.summary['error']}", file=sys.stderr)
-        return 1
-    return 0
+    return exit_status(result.summary)

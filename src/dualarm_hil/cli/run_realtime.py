@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -206,6 +205,8 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     finally:
         if dash is not None:
             dash.stop()
+    from dualarm_hil.cli.summary_table import exit_status
+
     summary = result.summary
     if args.json:
         print(json.dumps(summary))
@@ -215,9 +216,4 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
         console = report_console()
         print_summary({**summary, "bus": {}}, out, console)  # its bus rows describe the lockstep bus model
         print_timing(summary, console)
-    if summary["status"] == "interrupted":
-        return 130
-    if summary["status"] == "failed":
-        print(f"dualarm-hil run: error: {summary['error']}", file=sys.stderr)
-        return 1
-    return 0
+    return exit_status(summary)

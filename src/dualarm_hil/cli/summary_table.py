@@ -1,9 +1,25 @@
-"""The summary table `run` prints after a run, lockstep or real time, and its bus-latency table."""
+"""The summary table `run` prints after a run, lockstep or real time, its bus-latency table, and its exit status."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
+
+#: `dualarm-hil run`'s exit statuses (README, `run --help`).
+EXIT_CAPTURED, EXIT_ERROR, EXIT_USAGE, EXIT_NO_CAPTURE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_STATUS_HELP = ("exit status: 0 captured, 3 ended without capture (t_max reached), 1 error (the run failed), "
+                    "2 bad usage, 130 interrupted (SIGINT or SIGTERM: the run folder is written all the same)")
+
+
+def exit_status(summary: dict[str, Any]) -> int:
+    """The exit status of a finished run, lockstep or real time; a failed run's error goes to stderr."""
+    if summary["status"] == "interrupted":
+        return EXIT_INTERRUPTED
+    if summary["status"] == "failed":
+        print(f"dualarm-hil run: error: {summary['error']}", file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_CAPTURED if summary["captured"] else EXIT_NO_CAPTURE
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
