@@ -48,6 +48,8 @@ class JCStats:
     filtered: int = 0
     #: (bus time [ns], from, to, cause) for every state change.
     transitions: list[tuple[int, State, State, str]] = field(default_factory=list)
+    #: control ticks whose reference the joint's angle or rate limit cut (see `JointController._limited`)
+    reference_limited: int = 0
 
 
 class JointController:
@@ -168,7 +170,7 @@ class JointController:
             tau = 0.0  # nothing to hold with: no torque
             self.q_ref, self.v_ref = self.q, 0.0
         else:
-            q_ref, v_ref, a_ref = self.segment.evaluate(local)
+            q_ref, v_ref, a_ref = self._limited(*self.segment.evaluate(local))
             tau, saturated = self.pid.update(q_ref, v_ref, a_ref, self.q, self.v)
             self.q_ref, self.v_ref = q_ref, v_ref
             if saturated:
@@ -178,6 +180,22 @@ class JointController:
         self.torque = tau
         self._tick_faults = faults
         self.wire.write_torque(tau)
+
+    def _limited(self, q: float, v: float, a: float) -> tuple[float, float, float]:
+        """The spline's reference within the joint's limits: the angle inside ``angle_limits_rad`` (held at the
+        limit, not moving out), the rate within ±``rate_limit_rad_s``. The setpoint checks keep every setpoint
+        inside them; this keeps what the spline makes of them there too (its constant-rate run-out after a segment,
+        the overshoot of zig-zag setpoints)."""
+        lo, hi = self.config.angle_limits_rad
+        vmax = self.config.rate_limit_rad_s
+        if lo <= q <= hi and -vmax <= v <= vmax:
+            return q, v, a
+        self.stats.reference_limited += 1
+        if q > hi:
+            return hi, min(v, 0.0), 0.0
+        if q < lo:
+            return lo, max(v, 0.0), 0.0
+        return q, (vmax if v > 0 else -vmax), 0.0
 
     def _activate(self, q_d: float, v_d: float, now: tuple[float, float, float] | None = None) -> None:
         """Start the spline from the current reference state (``now`` if given) to (q_d, v_d) over one period."""

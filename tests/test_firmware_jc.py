@@ -374,3 +374,48 @@ def test_two_controllers_share_no_state_and_are_deterministic():
     b.run(2.0, setpoint=ramp(0.3, RATE_5DEG))
     assert [bytes(m.data) for m in a.sent] == [bytes(m.data) for m in b.sent]
     assert other.jc.state is State.PRE_OPERATIONAL and other.jc.stats.accepted == 0
+
+
+# --- the reference stays inside the joint's limits ------------------------------------------------------------------
+
+def test_the_reference_never_leaves_the_angle_limit_when_the_planner_falls_silent_at_it():
+    """A ramp at +0.5 rad/s up to 2π, then no more commands: the spline's constant-rate run-out would carry the
+    reference past 2π (to 6.786 rad before the limit was applied) until the watchdog stops it; it is held at 2π."""
+    top = 2.0 * math.pi
+    b = Bench(q0=top - 0.9)
+    refs = []
+    for _ in range(int(3.5 * 1e9 / TICK)):  # commands for 1.5 s, then planner silence (the watchdog trips)
+        rx = []
+        if b.t % CYCLE == 0:
+            rx.append(b.sync())
+        if b.t % CYCLE == 40 * MS and b.t < 1.5e9:
+            q_d = top - 0.9 + 0.5 * (b.t / 1e9 + 0.46)  # one sample time ahead, as the planner commands
+            rx.append(b.cmd(min(q_d, top), 0.5 if q_d < top else 0.0))
+        b.step(rx)
+        refs.append(b.jc.q_ref)
+    assert b.jc.stats.rejected == {}  # every setpoint was accepted: the limit is the reference's, not a rejection
+    assert max(refs) <= top and b.jc.stats.reference_limited > 0
+    assert b.rig.q <= top + 0.01  # the joint stops at the limit, within its tracking error
+
+
+def test_zig_zag_setpoints_inside_every_limit_give_a_reference_rate_within_the_rate_limit():
+    """Setpoints alternating ±0.12 rad about 0.3 with rate ±0.5 rad/s (each within every limit and the jump
+    check) make the cubic spline swing faster than 0.5 rad/s between them (1.69 rad/s before the limit)."""
+    b = Bench()
+    k = [0]
+
+    def zig(_t):
+        k[0] += 1
+        return (0.3 + (0.12 if k[0] % 2 else -0.12), 0.5 if k[0] % 2 else -0.5)
+
+    rates = []
+    for _ in range(int(3.0 * 1e9 / TICK)):
+        rx = []
+        if b.t % CYCLE == 0:
+            rx.append(b.sync())
+        if b.t % CYCLE == 40 * MS:
+            rx.append(b.cmd(*zig(b.t / 1e9)))
+        b.step(rx)
+        rates.append(abs(b.jc.v_ref))
+    assert max(rates) <= 0.5 + 1e-12
+    assert b.jc.stats.reference_limited > 0  # the limit did cut the spline (the check is not vacuous)
