@@ -322,3 +322,18 @@ def test_the_e2e_example_of_the_protocol_doc_holds():
     msg = Codec().encode("JC_CMD_A1", {"Mode": "TRACK", "AngleSetpoint": -3.8, "RateSetpoint": 0.0123}, counter=0)
     assert bytes(msg.data).hex(" ") == "fc 10 40 04 c6 0c 30 00"
     assert crc8_j1850(bytes.fromhex("01 11 10 40 04 c6 0c 30 00")) == 0xFC
+
+
+@pytest.mark.parametrize("stamp", [math.nan, math.inf, -math.inf])
+def test_a_frame_with_a_non_finite_timestamp_is_refused_and_counted(codec, stamp):
+    """Every receiver turns the timestamp into integer ns; NaN or ±inf would raise there, so the codec refuses it."""
+    from dualarm_hil.bus import Rejected
+
+    msg = codec.encode("SYNC", {"CycleCounter": 1, "PlannerTime": 0.25}, timestamp=0.25)
+    msg.timestamp = stamp
+    rx = Codec(node="JC_A1")
+    result = rx.decode(msg)
+    assert isinstance(result, Rejected) and result.reason == "bad_timestamp"
+    assert rx.rejections == {"bad_timestamp": 1}
+    msg.timestamp = 0.25
+    assert not isinstance(rx.decode(msg), Rejected)  # the same frame with a finite stamp passes

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import math
 import numbers
 from collections import Counter
 from collections.abc import Mapping
@@ -61,6 +62,7 @@ class Reason(StrEnum):
     OUT_OF_RANGE = "out_of_range"
     REPEATED_COUNTER = "repeated_counter"
     SKIPPED_COUNTER = "skipped_counter"
+    BAD_TIMESTAMP = "bad_timestamp"
 
 
 class Decoded(NamedTuple):
@@ -358,6 +360,8 @@ class Codec:
 
     def decode(self, msg: can.Message) -> Decoded | Rejected:
         """Check and decode one received frame; a :class:`Rejected` is also counted in :attr:`rejections`."""
+        if not math.isfinite(msg.timestamp):  # every receiver turns it into a time: NaN or ±inf would raise there
+            return self._reject(Reason.BAD_TIMESTAMP, msg, None, f"timestamp {msg.timestamp!r} is not finite")
         if msg.is_error_frame:
             return self._reject(Reason.ERROR_FRAME, msg, None, "error frame")
         if msg.is_remote_frame:
