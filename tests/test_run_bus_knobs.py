@@ -224,7 +224,7 @@ def test_cli_knobs_land_in_the_summary_config(tmp_path, capsys):
             "--jitter-us", "50", "--jitter-us", "CAM_B=120", "--loss", "0.01", "--queue-policy", "fifo",
             "--jc-drift-ppm", "30", "--jc-drift-spread-ppm", "5", "--counter-tolerance", "2",
             "--jc-watchdog-periods", "4", "--worst-case-stuffing"]
-    assert main(argv) == 0
+    assert main(argv) == 3  # 0.6 s: ended without capture
     cfg = json.loads(capsys.readouterr().out)["config"]
     assert cfg["bitrate"] == 250_000 and cfg["jitter_us"] == 50.0 and cfg["node_jitter_us"] == {"CAM_B": 120.0}
     assert (cfg["loss"], cfg["queue_policy"], cfg["jc_drift_ppm"], cfg["jc_drift_spread_ppm"]) == (0.01, "fifo", 30.0,
