@@ -236,13 +236,19 @@ def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_p
         stdout, _ = proc.communicate(timeout=240)
     finally:
         proc.kill()
+        proc.wait()
+        # the workers still alive once the sweep has ended (checked below), then killed: a sweep that fails the
+        # test leaves no worker sleeping for an hour
+        survivors = [pid for pid in (int(f.name.split("-")[1]) for f in started.iterdir()) if alive(pid)]
+        for pid in survivors:
+            os.kill(pid, signal.SIGKILL)
     assert proc.returncode == 130, stdout
     assert "interrupted after 1/3 runs" in stdout
     kept = read_csv(out / "sweep.csv")
     assert [r["value"] for r in kept] == ["3"] and kept[0]["status"] == "invalid"
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["interrupted"] is True and meta["completed"] == 1
-    assert not any(alive(pid) for pid in workers)  # ended with the sweep: none outlives it
+    assert survivors == []  # ended with the sweep: none outlives it
 
 
 # --- the CLI ----------------------------------------------------------------------------------------------------
