@@ -103,6 +103,8 @@ class JointController:
         self._local_ns = 0
         self._t_ns = 0
         self._next_heartbeat_ns = 0
+        #: JC_TLM's Alive counter: +1 mod 16 per telemetry frame, so the planner can tell a frozen board
+        self._alive = 0
         self.last_sync_cycle: int | None = None
         self.stats = JCStats()
         # the last tick's signals, for telemetry and for tests
@@ -325,7 +327,9 @@ class JointController:
             "Rate": min(max(self.v, rlo), rhi),
             "Torque": min(max(self.torque, tlo), thi),
             "State": int(self.state),
+            "Alive": self._alive,
         }
+        self._alive = (self._alive + 1) & 0xF
         for bit, signal in _FAULT_SIGNALS:
             values[signal] = 1 if faults & bit else 0
         return self.codec.encode(self.tlm_name, values, timestamp=t_ns * 1e-9)

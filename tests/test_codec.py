@@ -81,7 +81,7 @@ def test_fast_path_packs_the_same_bytes_as_cantools_strict_encode(codec):
 def test_values_between_grid_points_round_to_the_nearest(codec):
     msg = codec.encode("JC_TLM_A1", {"Angle": 1.2345678, "Rate": 0, "Torque": -12.345, "State": 2,
                                      "FaultWatchdog": 0, "FaultE2E": 0, "FaultSetpoint": 0, "FaultTorqueSat": 0,
-                                     "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0})
+                                     "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0, "Alive": 0})
     values = Codec().decode(msg).values
     assert values["Angle"] == pytest.approx(1.23457, abs=1e-12)
     assert values["Torque"] == pytest.approx(-12.35, abs=1e-9) or values["Torque"] == pytest.approx(-12.34)
@@ -270,7 +270,7 @@ def test_foreign_ids_are_rejected_and_counted():
     extended = can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=True)
     own = Codec().encode("JC_TLM_A1", {"Angle": 0, "Rate": 0, "Torque": 0, "State": 2, "FaultWatchdog": 0,
                                        "FaultE2E": 0, "FaultSetpoint": 0, "FaultTorqueSat": 0,
-                                       "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0})
+                                       "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0, "Alive": 0})
     reasons = [rx.decode(m).reason for m in (other, unknown, extended, own)]
     assert reasons == ["not_addressed", "unknown_id", "extended_id", "own_id"]
     assert rx.rejections == {"not_addressed": 1, "unknown_id": 1, "extended_id": 1, "own_id": 1}

@@ -22,7 +22,7 @@ def codec() -> Codec:
 def tlm(codec: Codec, joint: str, t: float, angle: float, **kw) -> can.Message:
     values = {"Angle": angle, "Rate": 0.0, "Torque": 0.0, "State": "OPERATIONAL", "FaultWatchdog": 0,
               "FaultE2E": 0, "FaultSetpoint": 0, "FaultTorqueSat": 0, "FaultTracking": 0, "FaultEStop": 0,
-              "FaultEncoder": 0, **kw}
+              "FaultEncoder": 0, "Alive": 0, **kw}
     return codec.encode(f"JC_TLM_{joint}", values, timestamp=t)
 
 

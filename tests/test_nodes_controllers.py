@@ -307,10 +307,10 @@ def test_gripper_commanded_closed_but_not_closed_reports_closing_and_not_capture
     stays open (here 2 s), and never the DBC's FAULT state or a fault bit."""
     bench = GripperBench("b")
     bench.eec.step(0, [bench.command(0, "CLOSE")])
-    for t in range(250 * MS, 2250 * MS, CYCLE):
+    for n, t in enumerate(range(250 * MS, 2250 * MS, CYCLE)):
         st = bench.status(t)
         assert dict(st) == {"State": CLOSING, "Opening": 1.0, "Force": 0.0, "InCaptureBox": 0, "Captured": 0,
-                            "FaultE2E": 0, "FaultWatchdog": 0}
+                            "FaultE2E": 0, "FaultWatchdog": 0, "Alive": n % 16}
     assert bench.gripper.commands == [True]
 
 

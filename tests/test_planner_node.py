@@ -33,7 +33,7 @@ def inputs(robot, t_ns, *, state=2, theta=None, skip=(), cam_offset=None):
         frames.append(SENDERS[f"JC_{j}"].encode(f"JC_TLM_{j}", {
             "Angle": float(theta[i]), "Rate": 0.0, "Torque": 0.0, "State": state if j == "A2" else 2,
             "FaultWatchdog": int(state == 3 and j == "A2"), "FaultE2E": 0, "FaultSetpoint": 0, "FaultTorqueSat": 0,
-            "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0}))
+            "FaultTracking": 0, "FaultEStop": 0, "FaultEncoder": 0, "Alive": 0}))
     frames.append(SENDERS["GNC"].encode("GNC_ATT", {"Yaw": 0.0, "Pitch": 0.0, "Roll": 0.0, "Valid": 1, "Seq": 0}))
     frames.append(SENDERS["GNC"].encode("GNC_RATE", {"RateX": 0.0, "RateY": 0.0, "RateZ": 0.0, "Valid": 1,
                                                      "Seq": 0}))

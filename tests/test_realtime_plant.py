@@ -123,7 +123,8 @@ def test_a_followed_joint_tracks_the_boards_telemetry_and_momentum_is_kept(syste
                 rx.append(board.encode("JC_TLM_A2", {"Angle": q, "Rate": 0.02 if k < 1000 else 0.0, "Torque": 0.0,
                                                      "State": 2, "FaultWatchdog": 0, "FaultE2E": 0,
                                                      "FaultSetpoint": 0, "FaultTorqueSat": 0, "FaultTracking": 0,
-                                                     "FaultEStop": 0, "FaultEncoder": 0}, timestamp=k / 1000))
+                                                     "FaultEStop": 0, "FaultEncoder": 0, "Alive": k % 16},
+                                        timestamp=k / 1000))
             h.step(k * MS, rx)
         assert follower.frames == 300
         assert plant.joint_angles()[i] == pytest.approx(target, abs=2e-4)

@@ -46,7 +46,8 @@ class SyntheticTraffic:
         i = [j.name for j in self.catalog.joints].index(joint)
         values: dict[str, float | int | str] = {
             "Angle": joint_angle(i, t) - math.radians(0.1), "Rate": math.radians(0.5), "Torque": 0.5 + 0.1 * i,
-            "State": "OPERATIONAL", **{f: 0 for f in self.catalog.jc_faults}}
+            "State": "OPERATIONAL", "Alive": int(round(t / self.cycle_s)) % 16,
+            **{f: 0 for f in self.catalog.jc_faults}}
         values.update(override)
         return self.codec.encode(f"JC_TLM_{joint}", values, timestamp=t)
 
@@ -68,7 +69,7 @@ class SyntheticTraffic:
             frames.append(enc(f"GRIPPER_STATUS_{arm}", {
                 "State": "CLOSED" if captured else "OPEN", "Opening": 0.0 if captured else 1.0,
                 "Force": 20.0 if captured else 0.0, "InCaptureBox": int(captured), "Captured": int(captured),
-                "FaultE2E": 0, "FaultWatchdog": 0}, timestamp=t + 0.005))
+                "FaultE2E": 0, "FaultWatchdog": 0, "Alive": k % 16}, timestamp=t + 0.005))
             frames.append(enc(f"CAM_{arm}_POS", {"RelPosX": 0.1 + 0.01 * arm_i, "RelPosY": -0.02, "RelPosZ": 0.3,
                                                   "Seq": k % 16, "Valid": 1, "Age": 0.021}, timestamp=t + 0.021))
             frames.append(enc(f"CAM_{arm}_ATT", {"RelYaw": math.radians(10.0), "RelPitch": math.radians(-5.0),
@@ -79,7 +80,7 @@ class SyntheticTraffic:
         frames.append(enc("GNC_RATE", {"RateX": 0.001, "RateY": -0.002, "RateZ": 0.0005, "Valid": 1,
                                        "Seq": k % 16}, timestamp=t + 0.006))
         frames.append(enc("RW_TLM_SPEED", {"SpeedX": 12.5, "SpeedY": -3.25, "SpeedZ": 0.0, "State": "OPERATIONAL",
-                                           "FaultE2E": 0, "FaultWatchdog": 0, "FaultSpeedLimit": 0},
+                                           "FaultE2E": 0, "FaultWatchdog": 0, "FaultSpeedLimit": 0, "Alive": k % 16},
                           timestamp=t + 0.005))
         frames.append(enc("RW_TLM_TORQUE", {"TorqueX": 0.01, "TorqueY": 0.0, "TorqueZ": -0.02, "FaultTorqueSat": 0},
                           timestamp=t + 0.005))

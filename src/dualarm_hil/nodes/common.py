@@ -29,6 +29,8 @@ class NodeBase:
         self.last_sync_cycle: int | None = None
         self.last_sync_ns: int | None = None
         self.filtered = 0
+        #: the Alive counter of the node's status frame (+1 mod 16 per frame), for the planner's supervision
+        self._alive = 0
 
     def decode_all(self, rx: Sequence[can.Message]) -> list[tuple[Decoded, int]]:
         """Decode what arrived, dropping (and counting, in the codec) every rejected frame.

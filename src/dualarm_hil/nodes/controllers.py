@@ -102,8 +102,9 @@ class ReactionWheelController(NodeBase):
             out.append(self.codec.encode("RW_TLM_SPEED", {"SpeedX": s[0], "SpeedY": s[1], "SpeedZ": s[2],
                                                           "State": self.state, "FaultE2E": 0,
                                                           "FaultWatchdog": int(self.watchdog_fault),
-                                                          "FaultSpeedLimit": over},
+                                                          "FaultSpeedLimit": over, "Alive": self._alive},
                                          timestamp=ts))
+            self._alive = (self._alive + 1) & 0xF
             out.append(self.codec.encode("RW_TLM_TORQUE", {"TorqueX": torque[0], "TorqueY": torque[1],
                                                            "TorqueZ": torque[2],
                                                            "FaultTorqueSat": int(self.saturated)}, timestamp=ts))
@@ -141,5 +142,7 @@ class EndEffectorController(NodeBase):
             state = 2 if closed else (1 if self.commanded_close else 0)
             out.append(self.codec.encode(f"GRIPPER_STATUS_{self.arm.upper()}", {
                 "State": state, "Opening": 0.0 if closed else 1.0, "Force": 0.0, "InCaptureBox": int(closed),
-                "Captured": int(closed), "FaultE2E": 0, "FaultWatchdog": 0}, timestamp=t_ns / 1e9))
+                "Captured": int(closed), "FaultE2E": 0, "FaultWatchdog": 0, "Alive": self._alive},
+                timestamp=t_ns / 1e9))
+            self._alive = (self._alive + 1) & 0xF
         return out + self.heartbeat(t_ns)
