@@ -7,6 +7,7 @@ import pytest
 
 from dualarm_hil.bus import Codec, Decoded
 from dualarm_hil.planner.node import JOINTS, PlannerConfig, PlannerNode
+from dualarm_hil.planner.supervision import SupervisionConfig
 from dualarm_hil.robot.kinematics import robot_fk
 from dualarm_hil.robot.params import build_robot
 from dualarm_hil.robot.rotations import euler_zyx_from_matrix
@@ -16,6 +17,14 @@ MS = 1_000_000
 SENDERS = {name: Codec(node=name) for name in
            [f"JC_{j}" for j in JOINTS] + ["GNC", "CAM_A", "CAM_B"]}
 LISTENER = Codec(check_counters=False)  # many planners start their counters afresh here
+#: These tests feed the planner hand-made frames of a few nodes with constant counters: supervision, which
+#: would take that for lost and frozen nodes, is tested on its own (tests/test_supervision.py).
+UNSUPERVISED = SupervisionConfig(enabled=False)
+
+
+def config(**kw) -> PlannerConfig:
+    """A planner configuration without supervision."""
+    return PlannerConfig(supervision=UNSUPERVISED, **kw)
 
 
 def stamp(msg, t_ns):
@@ -65,7 +74,7 @@ def robot():
 
 
 def test_sync_opens_each_cycle_and_commands_follow_after_the_compute_time(robot):
-    node = PlannerNode(robot, PlannerConfig(compute_ns=40 * MS))
+    node = PlannerNode(robot, config(compute_ns=40 * MS))
     out0 = decoded(node.step(0, []))
     assert [d.name for d in out0 if d.name != "HB_PLANNER"] == ["SYNC"]
     assert node.step(10 * MS, inputs(robot, 5 * MS)) == []
@@ -79,7 +88,7 @@ def test_sync_opens_each_cycle_and_commands_follow_after_the_compute_time(robot)
 
 
 def test_missing_telemetry_sends_no_commands_and_is_counted(robot):
-    node = PlannerNode(robot)
+    node = PlannerNode(robot, config())
     node.step(0, [])
     node.step(10 * MS, inputs(robot, 5 * MS, skip=("JC_TLM_B3",)))
     assert node.step(40 * MS, []) == []
@@ -87,7 +96,7 @@ def test_missing_telemetry_sends_no_commands_and_is_counted(robot):
 
 
 def test_an_old_camera_frame_is_used_and_counted_as_stale(robot):
-    node = PlannerNode(robot)
+    node = PlannerNode(robot, config())
     node.step(0, inputs(robot, 0))
     node.step(40 * MS, [])
     later = inputs(robot, 990 * MS, skip=("CAM_A", "CAM_B"))
@@ -99,7 +108,7 @@ def test_an_old_camera_frame_is_used_and_counted_as_stale(robot):
 
 
 def test_a_jc_in_safe_hold_is_reset_and_replanned_from_where_it_stands(robot):
-    node = PlannerNode(robot)
+    node = PlannerNode(robot, config())
     node.step(0, [])
     theta = robot.theta0.copy()
     theta[1] += 0.01  # A2 stopped 10 mrad away from the plan
@@ -113,7 +122,7 @@ def test_a_jc_in_safe_hold_is_reset_and_replanned_from_where_it_stands(robot):
 
 
 def test_both_arms_in_their_boxes_close_both_grippers_and_hold(robot):
-    node = PlannerNode(robot, PlannerConfig(capture_policy="together"))
+    node = PlannerNode(robot, config(capture_policy="together"))
     node.step(0, [])
     node.step(10 * MS, inputs(robot, 5 * MS, cam_offset=np.array([0.005, 0.0, 0.0])))
     out = {d.name: d for d in decoded(node.step(40 * MS, []))}
@@ -123,7 +132,7 @@ def test_both_arms_in_their_boxes_close_both_grippers_and_hold(robot):
 
 
 def test_one_arm_in_its_box_waits_for_the_other_when_capturing_together(robot):
-    node = PlannerNode(robot, PlannerConfig(capture_policy="together"))
+    node = PlannerNode(robot, config(capture_policy="together"))
     node.step(0, [])
     frames = inputs(robot, 5 * MS)
     near = inputs(robot, 5 * MS, cam_offset=np.array([0.005, 0.0, 0.0]))
@@ -142,7 +151,7 @@ def test_bad_planner_settings_are_refused_with_the_reason():
 
 
 def test_the_plan_reuses_the_work_prepared_from_the_same_inputs_and_redoes_it_when_they_change(robot):
-    node = PlannerNode(robot, PlannerConfig(compute_ns=40 * MS))
+    node = PlannerNode(robot, config(compute_ns=40 * MS))
     node.step(0, [])
     node.step(10 * MS, inputs(robot, 5 * MS))
     node.step(40 * MS, [])  # cycle 0 plans from scratch: r_g of Eq. (38) is fixed there
@@ -164,7 +173,7 @@ def test_the_plan_reuses_the_work_prepared_from_the_same_inputs_and_redoes_it_wh
 
 
 def test_an_estimate_prepared_from_an_estimator_that_changed_since_is_not_adopted(robot):
-    node = PlannerNode(robot, PlannerConfig(compute_ns=40 * MS))
+    node = PlannerNode(robot, config(compute_ns=40 * MS))
     node.step(0, [])
     node.step(10 * MS, inputs(robot, 5 * MS))
     node.step(40 * MS, [])
@@ -200,7 +209,7 @@ def test_preparing_before_the_release_changes_no_frame_of_a_lockstep_run(monkeyp
 def test_the_planner_declares_sync_and_plan_per_cycle_and_says_which_is_due(robot):
     from dualarm_hil.component import Job
 
-    cfg = PlannerConfig(cycle_ns=250 * MS, compute_ns=40 * MS)
+    cfg = config(cycle_ns=250 * MS, compute_ns=40 * MS)
     node = PlannerNode(robot, cfg)
     assert node.jobs() == (Job("sync", 250 * MS, 0, urgent=True), Job("plan", 250 * MS, 40 * MS, urgent=True),
                            Job("heartbeat", 1000 * MS, 0))
@@ -212,4 +221,4 @@ def test_the_planner_declares_sync_and_plan_per_cycle_and_says_which_is_due(robo
         out = node.step(t, inputs(robot, t) if t % (125 * MS) == 10 * MS else [])
         assert bool(out) == bool(node.jobs_at(t)), t
     # no compute time: SYNC and the plan share the cycle start
-    assert PlannerNode(robot, PlannerConfig(compute_ns=0)).jobs_at(500 * MS) == ("sync", "plan")
+    assert PlannerNode(robot, config(compute_ns=0)).jobs_at(500 * MS) == ("sync", "plan")

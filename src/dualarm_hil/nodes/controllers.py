@@ -24,7 +24,8 @@ class ReactionWheelController(NodeBase):
     Control law per wheel: τ = J_w dΩ_ref/dt + k_p (Ω_ref − Ω), saturated at the torque limit; the ramp makes the
     wheels' momentum follow the arms' smoothly between the planner's setpoints, as the JCs' splines do for the
     joints. ``cycle_ns`` is the planner's cycle: the ramp lasts one, and the watchdog trips after
-    ``watchdog_periods`` of them without a command (then the wheels hold the speed they have).
+    ``watchdog_periods`` of them without a command (then the wheels hold the speed they have). An active ESTOP
+    makes them hold the speed they have too, and every RW_CMD is ignored until ESTOP is released.
     """
 
     def __init__(self, wheels: Sequence[WheelWire], *, wheel_inertia: float, torque_limit_nm: float,
@@ -53,6 +54,9 @@ class ReactionWheelController(NodeBase):
         self.watchdog_fault = False
         #: how often the watchdog tripped (commands stopped for ``watchdog_periods`` cycles)
         self.watchdog_trips = 0
+        #: an ESTOP is active (the wheels hold), and the commands it made the RWC ignore
+        self.estop_active = False
+        self.ignored_in_estop = 0
 
     def _reference(self, t_ns: int) -> tuple[list[float], list[float]]:
         s = min(max((t_ns - self._t0) / self.ramp_ns, 0.0), 1.0)
@@ -66,7 +70,14 @@ class ReactionWheelController(NodeBase):
         out: list[can.Message] = []
         sync = False
         for res, _t in self.decode_all(rx) if rx else ():
-            if res.name == "RW_CMD":
+            if res.name == "ESTOP":
+                if res.values["Active"] and not self.estop_active:
+                    ref, _ = self._reference(t_ns)
+                    self._from = self._to = ref  # hold the momentum the wheels have, as the watchdog does
+                self.estop_active = bool(res.values["Active"])
+            elif res.name == "RW_CMD" and self.estop_active:
+                self.ignored_in_estop += 1
+            elif res.name == "RW_CMD":
                 self._from, _ = self._reference(t_ns)
                 self._to = [res.values["SpeedSetpointX"], res.values["SpeedSetpointY"], res.values["SpeedSetpointZ"]]
                 self._t0 = t_ns
@@ -112,7 +123,8 @@ class ReactionWheelController(NodeBase):
 
 
 class EndEffectorController(NodeBase):
-    """Gripper controller k: closes on an E2E-valid CLOSE command and reports the gripper state on SYNC."""
+    """Gripper controller k: closes on an E2E-valid CLOSE command and reports the gripper state on SYNC; while an
+    ESTOP is active the gripper stays as it is (commands are ignored)."""
 
     def __init__(self, arm: str, gripper: GripperWire, *, tick_ns: int = 5_000_000, codec: Codec | None = None) -> None:
         super().__init__(f"EEC_{arm.upper()}", period_ns=tick_ns, codec=codec)
@@ -120,13 +132,19 @@ class EndEffectorController(NodeBase):
         self.gripper = gripper
         self.closed_at_ns: int | None = None
         self.commanded_close = False
+        self.estop_active = False
+        self.ignored_in_estop = 0
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
         """Act on gripper commands, report on SYNC."""
         out: list[can.Message] = []
         sync = False
         for res, _t in self.decode_all(rx):
-            if res.name == f"GRIPPER_CMD_{self.arm.upper()}":
+            if res.name == "ESTOP":
+                self.estop_active = bool(res.values["Active"])
+            elif res.name == f"GRIPPER_CMD_{self.arm.upper()}" and self.estop_active:
+                self.ignored_in_estop += 1
+            elif res.name == f"GRIPPER_CMD_{self.arm.upper()}":
                 cmd = int(res.values["Command"])
                 if cmd == 2 and not self.commanded_close:  # CLOSE
                     self.gripper.command(True)

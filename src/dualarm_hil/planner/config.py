@@ -8,7 +8,9 @@ from typing import Literal
 import numpy as np
 
 from dualarm_hil.planner.inverse import BalanceLaw, Method
+from dualarm_hil.planner.reaction import REACTIONS, FaultReaction
 from dualarm_hil.planner.sspdr import DampingParams
+from dualarm_hil.planner.supervision import SupervisionConfig
 from dualarm_hil.planner.target_estimator import EstimatorParams
 from dualarm_hil.planner.velocity import VelocityGains
 
@@ -38,6 +40,10 @@ class PlannerConfig:
     capture_policy: Literal["together", "each"] = "together"
     #: Send RESET to a JC that reports SAFE_HOLD and re-plan its joint from the measured angle (counted).
     recover_safe_hold: bool = True
+    #: How the other nodes are watched (docs/faults.md), and what the planner does on a detected fault
+    #: (`reaction.respond`: stop with ESTOP, degrade to a one-arm capture where possible, or report only).
+    supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
+    fault_reaction: FaultReaction = "stop"
 
     def __post_init__(self) -> None:
         if self.case not in ("dual", "balance"):
@@ -46,6 +52,8 @@ class PlannerConfig:
             raise ValueError(f"method must be 'decomposed' or 'gjm', got {self.method!r}")
         if self.capture_policy not in ("together", "each"):
             raise ValueError(f"capture_policy must be 'together' or 'each', got {self.capture_policy!r}")
+        if self.fault_reaction not in REACTIONS:
+            raise ValueError(f"fault_reaction must be one of {', '.join(REACTIONS)}; got {self.fault_reaction!r}")
         if self.balance_law not in ("eq77", "eq78"):
             raise ValueError(f"balance_law must be 'eq77' or 'eq78', got {self.balance_law!r}")
         if self.cycle_ns <= 0 or self.tick_ns <= 0 or self.cycle_ns % self.tick_ns:

@@ -60,6 +60,8 @@ class PlanInputs:
     w0: Array
     #: per arm, its camera's latest complete measurement (arms without one absent)
     cameras: Mapping[str, CameraSample]
+    #: arms the planner holds after a fault on them (`reaction.respond`): no capture, joints at rest, HOLD
+    held_arms: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -133,7 +135,8 @@ class Plan:
     """What one cycle commands, and the state the next cycle starts from."""
 
     state: PlanState
-    #: per joint: TRACK, HOLD (its arm has captured, case dual) or RESET (its JC is in SAFE_HOLD)
+    #: per joint: TRACK, HOLD (its arm has captured, case dual, or is held after a fault) or RESET (its JC is in
+    #: SAFE_HOLD)
     modes: tuple[int, ...]
     #: (12,) Θ_d(t + Δt), the desired angles at the next sample time (Step 8)
     angles: Array
@@ -251,17 +254,17 @@ def plan_arm(robot: Robot, config: PlannerConfig, k: str, cam: CameraSample, upd
 
 
 def capture(config: PlannerConfig, arms: Mapping[str, ArmPlan], t_ns: int,
-            captured: Mapping[str, int]) -> tuple[tuple[str, ...], dict[str, int]]:
+            captured: Mapping[str, int], held: frozenset[str] = frozenset()) -> tuple[tuple[str, ...], dict[str, int]]:
     """Step 3's decision: the arms that close now and the captured arms after it (arm -> its plan time).
 
     "each" closes every arm in its box; "together" (case dual's coordinated capture, Sect. 4.2) closes the open
-    mission arms once all of them are in their boxes.
+    mission arms once all of them are in their boxes (the ``held`` arms of a degraded run wait for nothing).
     """
     in_box = [k for k, a in arms.items() if a.in_box]
     if config.capture_policy == "each":
         close = in_box
     else:
-        waiting = [k for k in config.mission_arms if k not in captured]
+        waiting = [k for k in config.mission_arms if k not in captured and k not in held]
         close = waiting if waiting and all(k in in_box for k in waiting) else []
     return tuple(close), {**captured, **{k: t_ns for k in close}}
 
@@ -285,9 +288,10 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
     estimators = dict(state.estimators)
     arms: dict[str, ArmPlan] = {}
     adopted = 0
+    held = inputs.held_arms
     for k in config.mission_arms:
         cam = inputs.cameras.get(k)
-        if cam is None or k in state.captured:
+        if cam is None or k in state.captured or k in held:
             continue
         # the handle in Σ_I from the EE pose at the camera's own sampling time (it can be cycles older than
         # the newest telemetry when the camera's latency exceeds the planner's compute time)
@@ -299,15 +303,14 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
             update = update_handle(k, cam, estimators[k], paired)
         estimators[k] = update.estimator
         arms[k] = plan_arm(robot, config, k, cam, update, inputs, fk, state.rate_d)
-    close, captured = capture(config, arms, inputs.t_ns, state.captured)
+    close, captured = capture(config, arms, inputs.t_ns, state.captured, held)
     xdot = {k: arms[k].xdot if k in arms and k not in close else np.zeros(6) for k in ARMS}
     # Step 7: joint rates, within the joint-rate limit (orientation yields first, then everything)
     solve_stats = SolveStats()
     d, limited = limited_rates(prepared.factor, fk, xdot, solve_stats, config.joint_rate_limit, solve)
-    if config.case == "dual":
-        for k, sl in ARM_JOINTS:
-            if k in captured:
-                d[sl] = 0.0  # a closed gripper holds: this arm's joints stop
+    for k, sl in ARM_JOINTS:
+        if (config.case == "dual" and k in captured) or k in held:
+            d[sl] = 0.0  # a closed gripper holds, and a held arm stops: this arm's joints stop
     # Step 8: the desired state at the next sample time, planned recursively, inside the joints' angle range
     theta_d = (inputs.theta if state.theta_d is None else state.theta_d) + d * (config.cycle_ns / 1e9)
     lim = config.angle_limit_rad
@@ -315,8 +318,11 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
     if beyond.any():  # held at the limit: the JC's own reference may not leave it either
         theta_d = np.clip(theta_d, -lim, lim)
         d[beyond] = 0.0
-    modes = [HOLD if config.case == "dual" and ("a" if i < 6 else "b") in captured else TRACK for i in range(12)]
-    resets = tuple(int(i) for i in np.flatnonzero(inputs.safe_hold)) if config.recover_safe_hold else ()
+    arm_of = ["a" if i < 6 else "b" for i in range(12)]
+    modes = [HOLD if (config.case == "dual" and arm_of[i] in captured) or arm_of[i] in held else TRACK
+             for i in range(12)]
+    resets = tuple(int(i) for i in np.flatnonzero(inputs.safe_hold)
+                   if arm_of[i] not in held) if config.recover_safe_hold else ()
     for i in resets:
         # the JC stopped on a fault (a watchdog after lost commands, E2E failures): ask it to reset, and plan
         # this joint on from where it actually stands, so the next TRACK is no jump

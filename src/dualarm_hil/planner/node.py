@@ -5,7 +5,9 @@ report after their latencies. At t_k + compute_ns the planner plans with what it
 stale inputs counted), and sends the 12 joint commands (the desired state at the next sample time), the
 reaction-wheel command (case balance) and, when an arm is in the capture box, that arm's gripper CLOSE.
 The plan itself (Steps 3–8) is `core.plan_cycle`; this node decodes, judges freshness, prepares the plan's
-configuration-only work ahead of the release, and encodes.
+configuration-only work ahead of the release, and encodes. At each release it first asks its `Supervisor` whether
+a node became lost, frozen, babbling or out of limits, and reacts as `reaction.respond` says: ESTOP and no more
+commands, or one arm held while the other captures (docs/faults.md).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ from dualarm_hil.planner.core import (
 )
 from dualarm_hil.planner.inverse import SolveStats
 from dualarm_hil.planner.joint_rates import Factor, limited_rates, rate_factor, solve_rates
+from dualarm_hil.planner.reaction import ESTOP_REASON, Response, respond
+from dualarm_hil.planner.supervision import Detection, Supervisor
 from dualarm_hil.planner.target_estimator import HandleEstimator
 from dualarm_hil.robot.kinematics import RobotFK
 from dualarm_hil.robot.params import ARMS, Robot
@@ -128,6 +132,14 @@ class PlannerNode(NodeBase):
         self.cycle = 0
         self.mission_arms = config.mission_arms
         self.log: list[dict] = []
+        #: the watch on every other node, and what was done about each fault it found
+        self.supervisor = Supervisor(self.codec.db, config.cycle_ns, config.supervision)
+        self.estop_cmd = E2ESender(self.codec, "ESTOP")
+        self.responses: list[tuple[Detection, Response, str | None]] = []
+        #: arms held after a fault on them (degraded run); the release that stopped the run, and why
+        self.held_arms: frozenset[str] = frozenset()
+        self.stopped_ns: int | None = None
+        self.stop_cause: Detection | None = None
         #: the jobs of each cycle (`jobs`): SYNC at its start, the plan compute_ns later, and the heartbeat
         self._jobs = (Job("sync", config.cycle_ns, 0, urgent=True),
                       Job("plan", config.cycle_ns, config.compute_ns, urgent=True),
@@ -157,8 +169,12 @@ class PlannerNode(NodeBase):
     # ---- inputs -----------------------------------------------------------------------------------------------
 
     def _absorb(self, rx: Sequence[can.Message], t_ns: int) -> None:
+        supervisor = self.supervisor
+        for msg in rx:
+            supervisor.frame(msg.arbitration_id)
         for res, t_rx in self.decode_all(rx):
             name, v = res.name, res.values
+            supervisor.decoded(name, v, t_rx)
             if name.startswith("JC_TLM_"):
                 self.telemetry[name[7:]] = Sample((v["Angle"], v["Rate"], int(v["State"])), t_rx)
             elif name == "GNC_ATT" and v["Valid"]:
@@ -212,9 +228,37 @@ class PlannerNode(NodeBase):
             self.stats.cycles += 1
             out.append(self.codec.encode("SYNC", {"CycleCounter": self.cycle % (1 << 24), "PlannerTime": ts},
                                          timestamp=ts))
+            if self.stop_cause is not None:
+                out.append(self._estop(ts))  # repeated every cycle while stopped: a lost one is made good
         if "plan" in due:
-            out.extend(self._plan(t_ns))
+            out.extend(self._release(t_ns))
         return out + self.heartbeat(t_ns)
+
+    # ---- supervision and the safe reaction --------------------------------------------------------------------
+
+    def _release(self, t_ns: int) -> list[can.Message]:
+        """The planning release: supervision first, then the plan (or, once stopped, nothing but the ESTOP)."""
+        if self.stop_cause is None:
+            for detection in self.supervisor.check(t_ns):
+                self._react(detection, t_ns)
+        if self.stop_cause is not None:
+            return [self._estop(t_ns / 1e9)] if self.stopped_ns == t_ns else []
+        return self._plan(t_ns)
+
+    def _react(self, detection: Detection, t_ns: int) -> None:
+        """Act on one detection (`reaction.respond`): stop, hold the faulty arm, or go on."""
+        response, arm = respond(detection, self.config.case, self.config.fault_reaction, self.held_arms)
+        self.responses.append((detection, response, arm))
+        if response == "hold_arm" and arm is not None:
+            self.held_arms = self.held_arms | {arm}
+        elif response == "stop" and self.stop_cause is None:
+            self.stopped_ns, self.stop_cause = t_ns, detection
+
+    def _estop(self, ts: float) -> can.Message:
+        """ESTOP (Active) with the reason of the fault that stopped the run."""
+        assert self.stop_cause is not None
+        return self.estop_cmd.encode({"Reason": ESTOP_REASON[self.stop_cause.kind], "Active": "STOP"},
+                                     timestamp=ts)
 
     def _inputs(self, t_ns: int) -> PlanInputs | None:
         """The plan's inputs from the latest samples, each one's freshness counted; None when a JC's telemetry or
@@ -222,6 +266,7 @@ class PlannerNode(NodeBase):
         theta, safe_hold = np.zeros(12), np.zeros(12, bool)
         t_tel = t_ns
         ok = True
+        faulty = self.supervisor.faulty
         for i, j in enumerate(JOINTS):
             s = self.telemetry.get(j)
             if not self._fresh(f"JC_TLM_{j}", None if s is None else s.t_ns, t_ns):
@@ -229,7 +274,8 @@ class PlannerNode(NodeBase):
                 continue
             theta[i], _rate, jc_state = s.value  # type: ignore[misc]
             safe_hold[i] = jc_state == SAFE_HOLD
-            t_tel = min(t_tel, s.t_ns)
+            if f"JC_{j}" not in faulty:  # a lost JC's last sample (a held arm's) must not age the FK's time
+                t_tel = min(t_tel, s.t_ns)
         att_ok = self._fresh("GNC_ATT", None if self.gnc_att is None else self.gnc_att.t_ns, t_ns)
         self._fresh("GNC_RATE", None if self.gnc_rate is None else self.gnc_rate.t_ns, t_ns)  # counted; optional
         if not (ok and att_ok):
@@ -238,9 +284,11 @@ class PlannerNode(NodeBase):
         cameras = {}
         for k in self.mission_arms:
             cam = self.camera.get(k)
-            if k not in self.captured and self._fresh(f"CAM_{k.upper()}", None if cam is None else cam.taken_ns, t_ns):
+            if k in self.captured or k in self.held_arms:
+                continue
+            if self._fresh(f"CAM_{k.upper()}", None if cam is None else cam.taken_ns, t_ns):
                 cameras[k] = cam
-        return PlanInputs(t_ns, theta, safe_hold, t_tel, A0, w0, cameras)
+        return PlanInputs(t_ns, theta, safe_hold, t_tel, A0, w0, cameras, self.held_arms)
 
     def _base_attitude(self) -> tuple[Array, Array]:
         """A_0 from GNC_ATT and ω_0 in Σ_I from GNC_RATE (zero while no rate has arrived); GNC_ATT must be there."""
@@ -380,6 +428,13 @@ class PlannerNode(NodeBase):
 
     @property
     def done(self) -> bool:
-        """True when every mission arm has captured its handle."""
+        """True when every mission arm has captured its handle (every arm not held, in a degraded run)."""
         captured = self.plan_state.captured
-        return len(captured) >= len(self.mission_arms) and all(k in captured for k in self.mission_arms)
+        open_arms = [k for k in self.mission_arms if k not in self.held_arms]
+        return bool(open_arms) and all(k in captured for k in open_arms)
+
+    @property
+    def degraded(self) -> bool:
+        """True when the run captured with an arm held after a fault (a one-arm capture, or case balance with
+        the wheels balancing alone)."""
+        return self.done and bool(self.held_arms)
