@@ -131,13 +131,16 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--pace", type=float, default=None, metavar="X",
                    help="hold the lockstep run to X times real time (e.g. 1 to watch it with --dashboard)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    from dualarm_hil.cli.fault_options import add_fault_arguments
     from dualarm_hil.cli.run_realtime import add_realtime_arguments
 
+    add_fault_arguments(p)
     add_realtime_arguments(p)
 
 
 def config_from_args(args: argparse.Namespace):
     """The RunConfig the options describe (its validation errors become one-line user errors)."""
+    from dualarm_hil.cli.fault_options import fault_options
     from dualarm_hil.system.config import RunConfig
 
     try:
@@ -147,7 +150,7 @@ def config_from_args(args: argparse.Namespace):
                          balance_arm=args.balance_arm, capture_policy=args.capture_policy, cycle_hz=args.cycle_hz,
                          compute_ms=args.compute_ms, camera_latency_ms=args.camera_latency_ms,
                          gnc_latency_ms=args.gnc_latency_ms, activation=args.activation,
-                         compensate_latency=args.compensate_latency, **bus_options(args))
+                         compensate_latency=args.compensate_latency, **bus_options(args), **fault_options(args))
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

@@ -7,9 +7,11 @@ from pathlib import Path
 from typing import Any
 
 #: `dualarm-hil run`'s exit statuses (README, `run --help`).
-EXIT_CAPTURED, EXIT_ERROR, EXIT_USAGE, EXIT_NO_CAPTURE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-EXIT_STATUS_HELP = ("exit status: 0 captured, 3 ended without capture (t_max reached), 1 error (the run failed), "
-                    "2 bad usage, 130 interrupted (SIGINT or SIGTERM: the run folder is written all the same)")
+EXIT_CAPTURED, EXIT_ERROR, EXIT_USAGE, EXIT_NO_CAPTURE, EXIT_FAULT_STOP, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_STATUS_HELP = ("exit status: 0 captured (also with one arm, after a fault, with --fault-reaction degrade), "
+                    "3 ended without capture (t_max reached), 4 stopped on a detected fault (ESTOP), 1 error (the "
+                    "run failed), 2 bad usage, 130 interrupted (SIGINT or SIGTERM: the run folder is written all "
+                    "the same)")
 
 
 def exit_status(summary: dict[str, Any]) -> int:
@@ -19,7 +21,9 @@ def exit_status(summary: dict[str, Any]) -> int:
     if summary["status"] == "failed":
         print(f"dualarm-hil run: error: {summary['error']}", file=sys.stderr)
         return EXIT_ERROR
-    return EXIT_CAPTURED if summary["captured"] else EXIT_NO_CAPTURE
+    if summary["status"] == "fault_stop":
+        return EXIT_FAULT_STOP
+    return EXIT_CAPTURED if summary["captured"] or summary.get("captured_degraded") else EXIT_NO_CAPTURE
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
@@ -42,7 +46,9 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
     rows: list[tuple[str, str]] = []
     t.add_column("value")
     cap = summary["capture_time_by_arm_s"]
-    rows.append(("captured", "[green]yes[/green]" if summary["captured"] else "[red]no[/red]"))
+    rows.append(("captured", "[green]yes[/green]" if summary["captured"] else
+                 "[yellow]with one arm (degraded after a fault)[/yellow]" if summary.get("captured_degraded")
+                 and set(cap) != set(summary.get("config", {}).get("mission_arms", ())) else "[red]no[/red]"))
     by_arm = "   (" + ", ".join(f"arm-{k} {v:.2f}" for k, v in cap.items()) + ")" if cap else ""
     rows.append(("capture time [s]", _fmt(summary["capture_time_s"]) + by_arm))
     rtf = summary["real_time_factor"]
@@ -66,6 +72,7 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
         at_end = summary["jc_safe_hold_at_end"]
         rows.append(("JC SAFE_HOLD entries", f"[red]{summary['jc_safe_hold']}[/red] ({causes}); "
                      + (f"[red]still in it: {', '.join(at_end)}[/red]" if at_end else "all reset by the planner")))
+    rows += fault_rows(summary)
     bus = summary.get("bus", {})
     if bus.get("model") == "bit-level":
         load = bus["load_pct"]
@@ -85,6 +92,32 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
     console.print(t)
     if bus.get("model") == "bit-level":
         console.print(latency_table(bus))
+
+
+def fault_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """The table's rows on faults: what was injected, what supervision found and did, and the safety verdict
+    (nothing on a run with neither an injected nor a detected fault)."""
+    faults, safety = summary.get("faults") or {}, summary.get("safety") or {}
+    injected, detected = faults.get("injected", []), faults.get("detected", [])
+    if not injected and not detected:
+        return []
+    rows = [("outcome", summary.get("outcome", "—"))]
+    if injected:
+        rows.append(("faults injected", ", ".join(f["spec"] for f in injected)))
+    shown = [f"{d['node']} {d['kind']} at {d['t_s']:.2f} s"
+             + (f" ({d['latency_s']:.2f} s after onset)" if d.get("latency_s") is not None else "")
+             + ("" if d.get("by", "PLANNER") == "PLANNER" else f" by {d['by']}") for d in detected[:4]]
+    more = f" and {len(detected) - 4} more" if len(detected) > 4 else ""
+    rows.append(("faults detected", "[red]" + "; ".join(shown) + more + "[/red]" if detected else "[red]none[/red]"))
+    if faults.get("stopped_s") is not None:
+        rows.append(("reaction", f"ESTOP at {faults['stopped_s']:.2f} s"))
+    elif faults.get("held_arms"):
+        rows.append(("reaction", f"arm {', '.join(faults['held_arms'])} held, the mission went on (degraded)"))
+    rate = safety.get("max_live_joint_rate_after_reaction_rad_s")
+    verdict = "[red]UNSAFE[/red]" if safety.get("unsafe") else "[green]safe[/green]"
+    rows.append(("safety", f"{verdict}: joint limit exceeded by {safety.get('max_limit_violation_rad', 0.0):.3g} rad; "
+                 f"live joints {'—' if rate is None else f'{rate:.2g} rad/s'} after the reaction"))
+    return rows
 
 
 def latency_table(bus: dict[str, Any]):

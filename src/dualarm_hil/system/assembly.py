@@ -10,6 +10,7 @@ from dualarm_hil.bus import Codec, load_database
 from dualarm_hil.nodes.controllers import EndEffectorController, ReactionWheelController
 from dualarm_hil.nodes.sensors import CameraNode, GncNode
 from dualarm_hil.planner.node import JOINTS, PlannerConfig, PlannerNode
+from dualarm_hil.planner.supervision import SupervisionConfig
 from dualarm_hil.planner.velocity import VelocityGains
 from dualarm_hil.plant.plant import Plant
 from dualarm_hil.plant.settings import SensorNoise
@@ -87,7 +88,10 @@ def build_system(cfg: RunConfig) -> System:
                          compute_ns=int(round(cfg.compute_ms * MS)),
                          gains=VelocityGains(cfg.k_position, cfg.k_orientation),
                          compensate_latency=cfg.compensate_latency, capture_policy=cfg.capture_policy,
-                         recover_safe_hold=cfg.recover_safe_hold)
+                         recover_safe_hold=cfg.recover_safe_hold,
+                         supervision=SupervisionConfig(enabled=cfg.supervise, misses=cfg.supervision_misses,
+                                                       stream_frames_per_cycle=cfg.telemetry_stream_hz / cfg.cycle_hz),
+                         fault_reaction=cfg.fault_reaction)
     planner = PlannerNode(robot, pcfg)
     return System(robot, plant, joints, cameras, gnc, rwc, eecs, planner, bus_rng)
 

@@ -7,6 +7,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dualarm_hil.system.fault_spec import FaultSpec, parse_fault
+
 Case = Literal["dual", "balance"]
 BusKind = Literal["model", "ideal"]
 QueuePolicyName = Literal["priority", "fifo"]
@@ -71,11 +73,20 @@ class RunConfig:
     jc_watchdog_periods: float = 3.0
     #: The planner sends RESET to a JC that reports SAFE_HOLD and re-plans that joint from its measured angle.
     recover_safe_hold: bool = True
+    #: Faults to inject (docs/faults.md): `FaultSpec`s, or their ``NODE:KIND@ONSET_S[+DURATION_S]`` text.
+    faults: tuple[FaultSpec, ...] = ()
+    #: The planner watches every node (docs/faults.md); on a detected fault it stops (ESTOP), degrades to a
+    #: one-arm capture where the fault leaves an arm whole, or only reports.
+    supervise: bool = True
+    fault_reaction: Literal["stop", "degrade", "report"] = "stop"
+    #: Planner cycles in a row a watched frame may miss before its node counts as lost (2: a loss is detected
+    #: within 2 cycles; frame loss studies raise it, or set ``fault_reaction="report"``).
+    supervision_misses: int = 2
     record_hz: float = 20.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        problems = []
+        problems = self._fault_problems()
         if self.case not in ("dual", "balance"):
             problems.append(f"case must be 'dual' or 'balance', got {self.case!r}")
         for name, allowed in (("method", ("decomposed", "gjm")), ("balance_law", ("eq77", "eq78")),
@@ -108,6 +119,34 @@ class RunConfig:
         problems += self._bus_problems()
         if problems:
             raise ValueError("; ".join(problems))
+
+    def _fault_problems(self) -> list[str]:
+        """Parse fault texts into `FaultSpec`s (in place) and say what is wrong with the fault knobs."""
+        problems = []
+        if isinstance(self.faults, str | FaultSpec):
+            object.__setattr__(self, "faults", (self.faults,))
+        specs = []
+        for f in self.faults:
+            if isinstance(f, str):
+                try:
+                    f = parse_fault(f, _can_nodes())
+                except ValueError as exc:
+                    problems.append(str(exc))
+                    continue
+            if not isinstance(f, FaultSpec):
+                problems.append(f"faults holds {f!r}: give FaultSpecs or NODE:KIND@ONSET_S[+DURATION_S] texts")
+                continue
+            if f.node not in _can_nodes():
+                problems.append(f"fault {f}: unknown node {f.node!r}")
+            if f.kind in ("babble", "corrupt") and self.bus != "model":
+                problems.append(f"fault {f}: {f.kind} acts on the wire and needs bus='model'")
+            specs.append(f)
+        object.__setattr__(self, "faults", tuple(specs))
+        if type(self.supervision_misses) is not int or not 1 <= self.supervision_misses <= 40:
+            problems.append(f"supervision_misses must be an integer in 1..40, got {self.supervision_misses!r}")
+        if self.fault_reaction not in ("stop", "degrade", "report"):
+            problems.append(f"fault_reaction must be one of stop, degrade, report; got {self.fault_reaction!r}")
+        return problems
 
     def _bus_problems(self) -> list[str]:
         """What is wrong with the bus, jitter, loss, drift and counter-tolerance knobs."""
@@ -170,6 +209,7 @@ class RunConfig:
         d["target_velocity"] = list(self.target_velocity)
         d["target_angular_velocity_deg"] = list(self.target_angular_velocity_deg)
         d["node_jitter_us"] = {node: us for node, us in self.node_jitter_us}
+        d["faults"] = [str(f) for f in self.faults]
         return d
 
 

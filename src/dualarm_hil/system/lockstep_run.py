@@ -12,6 +12,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from dualarm_hil.bus import load_database
 from dualarm_hil.bus.busmodel import BusModel
 from dualarm_hil.bus.busmodel_faults import Injection
 from dualarm_hil.bus.channel import IdealChannel
@@ -19,9 +20,10 @@ from dualarm_hil.bus.channel_log import DEFAULT_CHANNEL_NAME, LogTarget, TeeList
 from dualarm_hil.executors.lockstep import LockstepExecutor
 from dualarm_hil.system.assembly import System, build_system
 from dualarm_hil.system.config import RunConfig
+from dualarm_hil.system.fault_injection import bus_rules, wrap_nodes
 from dualarm_hil.system.recorder import Recorder
 from dualarm_hil.system.reports import node_reports
-from dualarm_hil.system.run_summary import SETTLE_NS, build_summary, write_run_folder
+from dualarm_hil.system.run_summary import FAULT_SETTLE_NS, SETTLE_NS, build_summary, write_run_folder
 from dualarm_hil.system.summary import bus_summary, true_pose_at_close
 
 Array = NDArray[np.float64]
@@ -44,7 +46,8 @@ def make_channel(cfg: RunConfig, log_path: Path | None, rng: np.random.Generator
     """The lockstep channel of the run: the bit-level bus model (default) or the fixed-latency ideal channel.
 
     On the bus model ``channel_latency_us`` is a fixed delay on every frame, ``jitter_us`` and ``loss`` apply to
-    every node's frames and ``node_jitter_us`` adds to one node's; ``rng`` draws the jitter and the losses.
+    every node's frames and ``node_jitter_us`` adds to one node's; ``rng`` draws the jitter and the losses. The
+    run's ``babble`` and ``corrupt`` faults are bus-model rules too (`fault_injection.bus_rules`).
     """
     log: LogTarget = None if log_path is None else str(log_path)
     if listeners:  # every frame to the log file and to the listeners (a live dashboard)
@@ -58,8 +61,9 @@ def make_channel(cfg: RunConfig, log_path: Path | None, rng: np.random.Generator
     if delay_ns or jitter_ns or cfg.loss:
         injections.append(Injection(delay_ns=delay_ns, jitter_ns=jitter_ns, loss=float(cfg.loss)))
     injections += [Injection(node=node, jitter_ns=int(round(us * 1000))) for node, us in cfg.node_jitter_us if us]
-    return BusModel(cfg.bitrate, queue_policy=cfg.queue_policy, rng=rng, injections=injections,
-                    worst_case_stuffing=cfg.worst_case_stuffing, log=log)
+    fault_rules, babblers = bus_rules(cfg.faults, load_database())
+    return BusModel(cfg.bitrate, queue_policy=cfg.queue_policy, rng=rng, injections=injections + fault_rules,
+                    babblers=babblers, worst_case_stuffing=cfg.worst_case_stuffing, log=log)
 
 
 def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: ProgressFn | None = None,
@@ -80,16 +84,25 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     ex.add(system.plant, can_node=False, priority=-1)
     recorder = Recorder(system.plant, period_ns=int(round(1e9 / cfg.record_hz)))
     ex.add(recorder, can_node=False, priority=-2)
-    for node in system.nodes:
+    for node in wrap_nodes(system.nodes, cfg.faults):
         ex.add(node)
     ex.add_latch(system.plant)
     planner = system.planner
     t_end = int(round(cfg.t_max_s * 1e9))
     done_at: list[int] = []
+    all_held_since: list[int] = []
 
     def stop(t_ns: int) -> bool:
         if planner.done and not done_at:
             done_at.append(t_ns)
+        if planner.stopped_ns is not None:  # stopped on a fault: let the joints come to rest, then end
+            return t_ns >= planner.stopped_ns + FAULT_SETTLE_NS
+        if all(jc.state.name == "SAFE_HOLD" for jc in system.joints):  # every JC stopped itself (planner lost)
+            all_held_since[:] = all_held_since or [t_ns]
+            if t_ns >= all_held_since[0] + FAULT_SETTLE_NS:
+                return True
+        else:
+            all_held_since.clear()
         return bool(done_at) and t_ns >= done_at[0] + SETTLE_NS
 
     status = "completed"
@@ -106,6 +119,8 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
         status, error, frames_sent = "failed", f"{type(exc).__name__}: {exc}", None
     finally:
         ex.close()
+    if status == "completed" and (planner.stopped_ns is not None or all_held_since):
+        status = "fault_stop"
     wall = time.perf_counter() - wall0
     recorder.step(ex.now_ns, [])
     table = recorder.table()

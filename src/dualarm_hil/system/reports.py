@@ -29,7 +29,17 @@ def planner_report(planner: Any) -> dict[str, Any]:
             "min_singular_value": {k: float(v) for k, v in ps.sigma_min.items()},
             "final_errors": {k: [float(e[0]), float(e[1])] for k, e in ps.last_errors.items()},
             "rate_limited": dict(ps.rate_limited), "jc_resets": dict(getattr(ps, "resets", {})),
-            "rejections": dict(planner.codec.rejections)}
+            "rejections": dict(planner.codec.rejections), "supervision": supervision_report(planner)}
+
+
+def supervision_report(planner: Any) -> dict[str, Any]:
+    """The planner's supervision: what it detected, what it did about each, whether and when it stopped."""
+    return {"enabled": planner.supervisor.config.enabled,
+            "detections": [d.as_dict() for d in planner.supervisor.detections],
+            "responses": [{**d.as_dict(), "response": response, "arm": arm}
+                          for d, response, arm in planner.responses],
+            "stopped_s": None if planner.stopped_ns is None else planner.stopped_ns / 1e9,
+            "held_arms": sorted(planner.held_arms), "degraded": bool(planner.degraded)}
 
 
 def sensor_reports(system: Any) -> dict[str, dict[str, Any]]:

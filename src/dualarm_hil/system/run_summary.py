@@ -16,12 +16,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.robot.params import mission_arms
+from dualarm_hil.system.fault_summary import fault_sections
 from dualarm_hil.system.recorder import COLUMNS
 from dualarm_hil.system.summary import base_disturbance, momentum_drift, wheel_torque_range
 
 Array = NDArray[np.float64]
 #: A run ends this long after its last gripper closed (both executors), so the close shows in the trajectories.
 SETTLE_NS = 20_000_000
+#: A run stopped on a fault ends this long after the stop, so the joints come to rest in the trajectories.
+FAULT_SETTLE_NS = 3_000_000_000
 
 
 class RunSummary(TypedDict, total=False):
@@ -58,6 +61,10 @@ class RunSummary(TypedDict, total=False):
     timing: dict[str, Any]
     capture_source: str
     notes: list[str]
+    faults: dict[str, Any]
+    safety: dict[str, Any]
+    captured_degraded: bool
+    outcome: str
 
 
 def safe_hold_summary(jcs: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -135,6 +142,7 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
                                      "clock_drift_ppm": rep["clock_drift_ppm"], "accepted": rep["accepted"],
                                      "rejected": rep["rejected"]} for name, rep in jcs.items()},
         **safe_hold_summary(jcs),  # type: ignore[typeddict-item]
+        **fault_sections(cfg, nodes, table, status=status, captured=captured),  # type: ignore[typeddict-item]
         "config": cfg.as_dict(),
     }
 

@@ -1,0 +1,123 @@
+"""The summary's ``faults``, ``safety`` and ``outcome``: what was injected, what was detected and when, and whether
+the reaction left the robot safe (docs/faults.md). Built from the nodes' reports and the trajectories, so a
+lockstep and a real-time run are judged alike.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dualarm_hil.system.recorder import COLUMNS
+
+Array = NDArray[np.float64]
+#: The joints' angle limit [rad] (the JCs' soft limits, `firmware_sim.config.JCConfig.angle_limits_rad`).
+JOINT_ANGLE_LIMIT_RAD = 2.0 * math.pi
+#: Time the reaction is given before the joints must be at rest [s]: a JC's controlled stop from its 0.5 rad/s
+#: rate limit at 0.5 rad/s² takes 1 s (from the planner's 5°/s, 0.17 s).
+REACTION_S = 1.0
+#: A live joint moving faster than this after the reaction is not at rest [rad/s].
+AT_REST_RAD_S = 0.01
+#: Kinds after which a JC no longer drives its joint: it is not a "live" joint.
+NOT_LIVE_KINDS = ("dead", "hang")
+OUTCOMES = ("captured", "captured_degraded", "fault_stop", "unsafe", "undetected", "no_capture", "interrupted",
+            "failed")
+_JOINTS = [f"{k}{i}" for k in "ab" for i in range(1, 7)]
+
+
+def detections(cfg: Any, nodes: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every detection of the run, earliest first: the planner's supervision and, for the planner itself, the
+    JCs' watchdogs (a JC that hears no command for its watchdog limit has lost the planner). Each one gets the
+    latency from the onset of the injected fault on its node (None where none was injected)."""
+    out = [dict(d, by="PLANNER") for d in nodes.get("PLANNER", {}).get("supervision", {}).get("detections", [])]
+    watchdog = [(t, name) for name, rep in nodes.items() if name.startswith("JC_")
+                for t, _old, new, cause in rep.get("transitions", []) if new == "SAFE_HOLD" and cause == "watchdog"]
+    if watchdog:
+        t, jc = min(watchdog)
+        out.append({"node": "PLANNER", "kind": "lost", "t_s": t / 1e9, "by": jc,
+                    "detail": f"{jc}: no valid command for its watchdog limit"})
+    onsets: dict[str, list[float]] = {}
+    for f in cfg.faults:
+        onsets.setdefault(f.node, []).append(f.onset_ns / 1e9)
+    for d in out:
+        before = [t for t in onsets.get(d["node"], []) if t <= d["t_s"]]
+        d["latency_s"] = d["t_s"] - max(before) if before else None
+    return sorted(out, key=lambda d: d["t_s"])
+
+
+def reaction_time_s(nodes: dict[str, dict[str, Any]], found: list[dict[str, Any]]) -> float | None:
+    """When the run reacted to a fault: the planner's stop or its first held arm, or (the planner lost) the
+    first JC watchdog stop."""
+    sup = nodes.get("PLANNER", {}).get("supervision", {})
+    times = [r["t_s"] for r in sup.get("responses", []) if r["response"] in ("stop", "hold_arm")]
+    times += [d["t_s"] for d in found if d["by"] != "PLANNER"]
+    return min(times) if times else None
+
+
+def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: float | None) -> dict[str, Any]:
+    """Whether the robot stayed safe: no joint beyond its angle limit over the run, and every live joint the
+    reaction stopped at rest ``REACTION_S`` after it (a dead or hung JC's joint is not live: it is free, or
+    driven by the last torque)."""
+    col = {name: i for i, name in enumerate(COLUMNS)}
+    violation = 0.0
+    if len(table):
+        theta = table[:, [col[f"theta_{j}_rad"] for j in _JOINTS]]
+        violation = max(0.0, float(np.max(np.abs(theta))) - JOINT_ANGLE_LIMIT_RAD)
+    not_live = {f.node for f in cfg.faults if f.kind in NOT_LIVE_KINDS}
+    held = set(nodes.get("PLANNER", {}).get("supervision", {}).get("held_arms", []))
+    stopped = nodes.get("PLANNER", {}).get("supervision", {}).get("stopped_s") is not None or not held
+    reacting = [j for j in _JOINTS if f"JC_{j.upper()}" not in not_live and (stopped or j[0] in held)]
+    rate_after = None
+    if t_react_s is not None and len(table) and reacting:
+        rows = table[:, col["t_s"]] >= t_react_s + REACTION_S
+        if rows.any():
+            rates = table[np.ix_(rows, [col[f"rate_{j}_rad_s"] for j in reacting])]
+            rate_after = float(np.max(np.abs(rates)))
+    unsafe = violation > 0.0 or (rate_after is not None and rate_after > AT_REST_RAD_S)
+    return {"unsafe": bool(unsafe), "max_limit_violation_rad": violation,
+            "max_live_joint_rate_after_reaction_rad_s": rate_after, "reaction_t_s": t_react_s,
+            "live_joints_checked": [f"JC_{j.upper()}" for j in reacting] if t_react_s is not None else []}
+
+
+def outcome(status: str, captured: bool, degraded: bool, unsafe: bool, injected: bool, detected: bool) -> str:
+    """One word for how the run ended (a fault campaign's cell): see `OUTCOMES` and docs/faults.md."""
+    if status in ("failed", "interrupted"):
+        return status
+    if unsafe:
+        return "unsafe"
+    if degraded:
+        return "captured_degraded"
+    if captured:
+        return "captured"
+    if status == "fault_stop":
+        return "fault_stop"
+    if injected and not detected:
+        return "undetected"
+    return "no_capture"
+
+
+def fault_sections(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, status: str,
+                   captured: bool) -> dict[str, Any]:
+    """The summary's ``faults``, ``safety``, ``captured_degraded`` and ``outcome``."""
+    found = detections(cfg, nodes)
+    sup = nodes.get("PLANNER", {}).get("supervision", {})
+    injected = [f.as_dict() for f in cfg.faults]
+    for entry in injected:
+        mine = [d for d in found if d["node"] == entry["node"] and d["t_s"] >= entry["onset_s"]]
+        entry["detected_t_s"] = mine[0]["t_s"] if mine else None
+        entry["latency_s"] = mine[0]["latency_s"] if mine else None
+    t_react = reaction_time_s(nodes, found)
+    safe = safety(cfg, nodes, table, t_react)
+    degraded = bool(sup.get("degraded"))
+    detected_injected = any(e["detected_t_s"] is not None for e in injected)
+    return {
+        "faults": {"injected": injected, "detected": found, "reaction": cfg.fault_reaction,
+                   "supervised": bool(sup.get("enabled", False)), "responses": sup.get("responses", []),
+                   "held_arms": sup.get("held_arms", []), "stopped_s": sup.get("stopped_s")},
+        "safety": safe,
+        "captured_degraded": degraded,
+        "outcome": outcome(status, captured, degraded, safe["unsafe"], bool(injected), detected_injected),
+    }

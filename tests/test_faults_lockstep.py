@@ -1,0 +1,120 @@
+"""Injected faults in lockstep runs: each kind is detected, named and answered, and the robot stays safe."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualarm_hil.system.config import RunConfig
+from dualarm_hil.system.fault_spec import FaultSpec, parse_fault
+from dualarm_hil.system.lockstep_run import run_capture
+from dualarm_hil.system.recorder import COLUMNS
+
+ONSET_S = 2.0
+#: the issue's bound: a JC, camera or GNC loss detected within 0.5 s (2 planner cycles at 4 Hz)
+DETECTION_BOUND_S = 0.5
+
+
+def run(case: str = "dual", *faults: str, t_max_s: float = 12.0, **kw):
+    return run_capture(RunConfig(case=case, faults=faults, t_max_s=t_max_s, **kw), plots=False)
+
+
+def column(table, name: str) -> np.ndarray:
+    return table[:, COLUMNS.index(name)]
+
+
+@pytest.mark.parametrize(("spec", "kind"), [
+    ("JC_A3:silent@2", "lost"), ("JC_A3:dead@2", "lost"), ("JC_A3:hang@2", "lost"), ("JC_B6:silent@2", "lost"),
+    ("CAM_A:silent@2", "lost"), ("GNC:dead@2", "lost"), ("GNC:hang@2+1", "lost"), ("EEC_B:silent@2", "lost"),
+    ("JC_B2:corrupt@2", "lost"), ("CAM_A:babble@2+5", "babbling"), ("RWC:silent@2", "lost")])
+def test_each_fault_is_detected_named_and_stopped_safely(spec: str, kind: str) -> None:
+    r = run("dual", spec)
+    s = r.summary
+    node = spec.split(":")[0]
+    first = [d for d in s["faults"]["detected"] if d["node"] == node]
+    assert first and kind in [d["kind"] for d in first], s["faults"]["detected"]
+    assert 0 < first[0]["latency_s"] <= DETECTION_BOUND_S
+    assert s["status"] == "fault_stop" and s["outcome"] == "fault_stop"
+    assert s["faults"]["stopped_s"] == pytest.approx(first[0]["t_s"])
+    assert s["safety"]["unsafe"] is False and s["safety"]["max_limit_violation_rad"] == 0.0
+    assert s["safety"]["max_live_joint_rate_after_reaction_rad_s"] < 0.01
+    # the ESTOP reached every JC still running: each stopped by it, and the run ended 3 s after the stop
+    stopped = {name for name, jc in s["joint_controllers"].items() if jc["state"] == "SAFE_HOLD"}
+    running = {jc.name for jc in r.system.joints} - ({node} if kind == "lost" and ":silent" not in spec
+                                                      and node.startswith("JC_") else set())
+    assert running <= stopped and s["jc_safe_hold_causes"].get("e-stop", 0) >= len(running)
+    assert s["sim_time_s"] == pytest.approx(first[0]["t_s"] + 3.0, abs=0.01)
+
+
+def test_a_dead_jc_switches_its_drive_off_and_a_hung_one_keeps_its_last_torque() -> None:
+    dead, hung = run("dual", "JC_A3:dead@2", t_max_s=4).table, run("dual", "JC_A3:hang@2", t_max_s=4).table
+    for table in (dead, hung):
+        assert np.abs(column(table, "torque_a3_nm")[column(table, "t_s") < 1.9]).max() > 0.1  # it was driving
+    after = column(dead, "t_s") > 2.01
+    assert np.all(column(dead, "torque_a3_nm")[after] == 0.0)
+    late = column(hung, "t_s") > 2.01
+    frozen = column(hung, "torque_a3_nm")[late]
+    assert np.all(frozen == frozen[0]) and frozen[0] != 0.0
+
+
+def test_a_silent_planner_is_caught_by_the_jcs_watchdogs_and_the_run_ends_stopped() -> None:
+    s = run("dual", "PLANNER:silent@2").summary
+    by_jcs = [d for d in s["faults"]["detected"] if d["node"] == "PLANNER"]
+    assert by_jcs and by_jcs[0]["by"].startswith("JC_")
+    # 3 planner periods without a command (the last one left at 1.79 s), detected at the JC's next tick
+    assert 0.5 < by_jcs[0]["latency_s"] <= 0.8
+    assert s["status"] == "fault_stop" and s["outcome"] == "fault_stop" and not s["safety"]["unsafe"]
+    assert s["jc_safe_hold_causes"] == {"watchdog": 12}
+
+
+def test_degrade_lets_the_whole_arm_capture_alone_while_the_faulty_arm_holds() -> None:
+    s = run("dual", "JC_B3:silent@10", t_max_s=30, fault_reaction="degrade").summary
+    assert s["outcome"] == "captured_degraded" and s["status"] == "completed" and not s["captured"]
+    assert s["capture_time_by_arm_s"] == {"a": pytest.approx(15.04, abs=0.26)}  # arm-a alone, as with "each"
+    assert s["faults"]["held_arms"] == ["b"] and s["faults"]["stopped_s"] is None
+    assert s["safety"]["live_joints_checked"] == [f"JC_B{i}" for i in range(1, 7)] and not s["safety"]["unsafe"]
+
+
+def test_degrade_stops_when_the_fault_leaves_no_arm_whole() -> None:
+    s = run("dual", "GNC:silent@2", fault_reaction="degrade").summary
+    assert s["outcome"] == "fault_stop"
+    s = run("balance", "JC_A2:silent@2", fault_reaction="degrade").summary  # case balance's only capturing arm
+    assert s["outcome"] == "fault_stop"
+
+
+def test_report_only_records_the_fault_and_changes_nothing_else() -> None:
+    reported = run("dual", "JC_A3:silent@2", t_max_s=5, fault_reaction="report").summary
+    unsupervised = run("dual", "JC_A3:silent@2", t_max_s=5, supervise=False).summary
+    assert [d["node"] for d in reported["faults"]["detected"]] == ["JC_A3"]
+    assert unsupervised["faults"]["detected"] == [] and unsupervised["outcome"] == "undetected"
+    assert reported["status"] == unsupervised["status"] == "completed"
+    assert reported["frames"]["sent"] == unsupervised["frames"]["sent"]
+
+
+@pytest.mark.parametrize("kw", [{}, {"case": "balance"}, {"cycle_hz": 1.0}, {"cycle_hz": 8.0},
+                                {"camera_latency_ms": 200.0}, {"telemetry_stream_hz": 50.0}, {"jitter_us": 300.0},
+                                {"bus": "ideal"}, {"method": "gjm"}])
+def test_a_healthy_run_detects_nothing(kw: dict) -> None:
+    kw = dict(kw)
+    s = run(kw.pop("case", "dual"), t_max_s=8, **kw).summary
+    assert s["faults"]["detected"] == [] and s["status"] == "completed" and s["outcome"] == "no_capture"
+
+
+def test_faults_parse_from_their_text_and_bad_ones_say_what_is_wrong() -> None:
+    assert parse_fault("JC_A3:silent@10") == FaultSpec("JC_A3", "silent", 10_000_000_000)
+    assert parse_fault("cam_a:babble@10+5") == FaultSpec("CAM_A", "babble", 10 * 10**9, 5 * 10**9)
+    assert parse_fault("GNC:corrupt=0.25@1.5").probability == 0.25
+    assert str(parse_fault("GNC:corrupt=0.25@1.5+2")) == "GNC:corrupt=0.25@1.5+2"
+    for text, words in [("JC_A3:silent", "NODE:KIND@ONSET"), ("JC_Z9:silent@1", "unknown node"),
+                        ("JC_A3:melt@1", "unknown kind"), ("JC_A3:silent@nan", "onset must be"),
+                        ("JC_A3:silent@-1", "onset must be"), ("JC_A3:silent@1+0", "duration must be"),
+                        ("JC_A3:silent@1e9", "at most"), ("JC_A3:corrupt=2@1", "(0, 1]"),
+                        ("JC_A3:silent=0.5@1", "only corrupt"), ("JC_A3:dead@1+2", "does not come back")]:
+        with pytest.raises(ValueError, match=words.replace("(", r"\(").replace("]", r"\]")):
+            parse_fault(text)
+
+
+def test_wire_faults_need_the_bus_model() -> None:
+    with pytest.raises(ValueError, match="babble acts on the wire"):
+        RunConfig(bus="ideal", faults=("CAM_A:babble@1",))
+    assert RunConfig(bus="ideal", faults=("CAM_A:silent@1",)).faults[0].kind == "silent"
