@@ -123,8 +123,8 @@ def test_corruption_gives_an_error_frame_then_automatic_retransmission() -> None
     assert bus.stats()[0x0F0].retransmissions == 1
 
 
-def test_a_node_whose_frames_always_fail_goes_bus_off_after_32_errors() -> None:
-    bus = make_bus("bad", "good", "sink", injections=[Injection(node="bad", corrupt=1.0)])
+def test_a_node_whose_frames_always_fail_goes_bus_off_after_32_errors_and_stays_off_without_recovery() -> None:
+    bus = make_bus("bad", "good", "sink", injections=[Injection(node="bad", corrupt=1.0)], bus_off_recovery=False)
     bus.submit("bad", 0, frame(0x050))
     bus.submit("bad", 0, frame(0x051))
     bus.advance_to(100 * MS)
@@ -147,7 +147,8 @@ def test_random_corruption_retransmits_until_every_frame_is_delivered_once() -> 
 
 def test_frequent_corruption_drives_the_error_counter_to_bus_off() -> None:
     """At 30 % corrupted attempts the counter gains 8 * 0.3 - 0.7 = 1.7 an attempt on average."""
-    bus = make_bus("a", "b", rng=np.random.default_rng(3), injections=[Injection(frame_id=0x100, corrupt=0.3)])
+    bus = make_bus("a", "b", rng=np.random.default_rng(3), injections=[Injection(frame_id=0x100, corrupt=0.3)],
+                   bus_off_recovery=False)
     send_spaced(bus, "a", 0x100, 400, 1 * MS)
     assert bus.is_bus_off("a") and bus.records[-1].outcome == "bus-off"
 

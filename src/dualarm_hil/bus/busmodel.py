@@ -3,7 +3,9 @@
 Each frame occupies the bus for its exact bit length (stuffing from its content, or the worst case), the
 bus is arbitrated by identifier among the frames at the heads of the node queues when it goes idle, each
 node's transmit queue is priority-ordered or FIFO, and faults are injected by node and frame ID. Every
-frame's timing is recorded (:class:`~dualarm_hil.bus.busmodel_stats.FrameRecord`).
+frame's timing is recorded (:class:`~dualarm_hil.bus.busmodel_stats.FrameRecord`), and every node's error
+counters and states follow ISO 11898-1's fault confinement (:mod:`~dualarm_hil.bus.busmodel_errors`), bus-off
+recovery after 128 × 11 recessive bits included.
 """
 
 from __future__ import annotations
@@ -18,14 +20,22 @@ import numpy as np
 
 from dualarm_hil.bus.bitlen import EOF_BITS, ERROR_FRAME_BITS, IFS_BITS, FrameBits, bit_time_ns, message_bits
 from dualarm_hil.bus.bitlen import worst_case_bits as _worst_case_bits
+from dualarm_hil.bus.busmodel_errors import (
+    RECOVERY_SEQUENCE_BITS,
+    RECOVERY_SEQUENCES,
+    SUSPEND_TRANSMISSION_BITS,
+    ErrorState,
+    FaultConfinement,
+    NodeErrorReport,
+)
 from dualarm_hil.bus.busmodel_faults import Babbler, Injection
 from dualarm_hil.bus.busmodel_stats import FrameRecord, FrameStats, bus_load, summarize
 from dualarm_hil.bus.channel import Broadcast, BroadcastPort, check_time
 from dualarm_hil.bus.channel_log import DEFAULT_CHANNEL_NAME, LogTarget, error_frame
 
-#: Transmit error counter step on an error and the level at which a node goes bus-off (ISO 11898-1).
-TEC_ERROR_STEP = 8
-TEC_BUS_OFF = 256
+#: Bits from a frame's end (bus idle) back to where its trailing recessive stretch began: ACK delimiter and EOF
+#: (8) plus the intermission (3) after a frame; error delimiter (8) plus intermission after an error frame.
+_RECESSIVE_TAIL_BITS = 11
 
 
 class BusModelError(RuntimeError):
@@ -75,6 +85,29 @@ class _TxQueues:
         else:
             fifo = self._fifo.setdefault(node, deque())
             fifo.appendleft(item) if front else fifo.append(item)
+
+    def pop_winner_without(self, node: str, t_ns: int) -> _Item:
+        """Like :meth:`pop_winner` with ``node`` kept out (suspended); only reached after errors, so simply."""
+        heads: dict[str, _Item] = {}
+        for it in self._heap:
+            if it[2] != node and (it[2] not in heads or it < heads[it[2]]):
+                heads[it[2]] = it
+        for name, fifo in self._fifo.items():
+            if name != node and fifo:
+                heads[name] = fifo[0]
+        best = min(heads.values())
+        for other in heads.values():
+            if other[0] == best[0] and other[2] != best[2]:
+                _same_id(best, other, t_ns)
+        fifo = self._fifo.get(best[2])
+        if fifo and fifo[0] is best:
+            fifo.popleft()
+        else:
+            self._heap.remove(best)
+            heapq.heapify(self._heap)
+        self.n -= 1
+        self._count[best[2]] -= 1
+        return best
 
     def pop_winner(self, t_ns: int) -> _Item:
         """Remove and return the frame that wins arbitration among the nodes' heads."""
@@ -129,7 +162,8 @@ class BusModel(BroadcastPort):
     ``worst_case_stuffing`` makes every frame as long as the worst stuffing pattern allows (what the
     schedulability analysis assumes); otherwise stuffing is computed exactly from each frame's content.
     ``rng`` (a seeded numpy Generator) is required by any random injection. Frames are logged when
-    delivered (last EOF bit), error frames when their flag starts.
+    delivered (last EOF bit), error frames when their flag starts. ``bus_off_recovery=False`` keeps a bus-off
+    node off the bus for good (a controller waiting for its host's restart request that never comes).
     """
 
     def __init__(
@@ -144,8 +178,10 @@ class BusModel(BroadcastPort):
         log: LogTarget = None,
         channel_name: str = DEFAULT_CHANNEL_NAME,
         record: bool = True,
+        bus_off_recovery: bool = True,
     ) -> None:
         self.bitrate = bitrate
+        self.bus_off_recovery = bus_off_recovery
         self.bit_ns = bit_time_ns(bitrate)
         self.default_policy = QueuePolicy(queue_policy)
         self.rng = rng
@@ -163,8 +199,16 @@ class BusModel(BroadcastPort):
         self._bits_cache: dict[tuple[int, bool, int, bytes], FrameBits] = {}
         self._babblers: list[Babbler] = []
         self._babble_of: dict[FrameRecord, int] = {}
-        self._tec: dict[str, int] = {}
+        self._errors = FaultConfinement()
+        self._nodes: list[str] = []
         self._bus_off: set[str] = set()
+        #: Bus-off nodes -> the sequences of 11 recessive bits each still has to see before the current stretch.
+        self._recovery_need: dict[str, int] = {}
+        #: Where the bus's current (or latest) stretch of recessive bits began, and when a recovery is due in it.
+        self._recessive_since = 0
+        self._recover_at = _INF
+        #: The error-passive node that has just transmitted and the end of its suspend transmission.
+        self._suspended: tuple[str, int] | None = None
         self.records: list[FrameRecord] = []
         self.busy_starts: list[int] = []
         self.busy_ends: list[int] = []
@@ -179,6 +223,7 @@ class BusModel(BroadcastPort):
     def attach(self, node: str, *, receive_own: bool = False, queue_policy: QueuePolicy | str | None = None) -> None:
         """Register a node; ``queue_policy`` overrides the bus default for its transmit queue."""
         self._bus.attach(node, receive_own=receive_own)
+        self._nodes.append(node)
         if queue_policy is not None:
             self.set_queue_policy(node, queue_policy)
 
@@ -269,11 +314,23 @@ class BusModel(BroadcastPort):
 
     def tec(self, node: str) -> int:
         """The node's transmit error counter."""
-        return self._tec.get(node, 0)
+        return self._errors.tec(node)
+
+    def rec(self, node: str) -> int:
+        """The node's receive error counter."""
+        return self._errors.rec(node)
+
+    def error_state(self, node: str) -> ErrorState:
+        """The node's fault confinement state: error-active, error-passive or bus-off."""
+        return self._errors.state(node)
 
     def is_bus_off(self, node: str) -> bool:
-        """Whether the node went bus-off (it then sends nothing more; no automatic recovery is modelled)."""
+        """Whether the node is bus-off now (it sends nothing until it recovers, if recovery is on)."""
         return node in self._bus_off
+
+    def error_reports(self) -> dict[str, NodeErrorReport]:
+        """Every attached node's error history up to now, by node in attach order."""
+        return {node: self._errors.report(node, self._now) for node in self._nodes}
 
     # --- internals -----------------------------------------------------------------------------------------
 
@@ -298,7 +355,7 @@ class BusModel(BroadcastPort):
 
     def _push_babble(self, index: int, t_ns: int) -> None:
         b = self._babblers[index]
-        if not b.active(t_ns) or b.node in self._bus_off:
+        if not b.active(t_ns):
             return
         msg = can.Message(arbitration_id=b.frame_id, data=b.data, is_extended_id=False)
         rec = FrameRecord(b.node, b.frame_id, len(b.data), t_ns, t_ns, bits=self._frame_length(msg), babble=True)
@@ -314,8 +371,13 @@ class BusModel(BroadcastPort):
             t = self._arrivals[0][0]
         if self._tx is None and self._queues.n:
             t_arb = max(self._free_ns, self._now)
+            s = self._suspended
+            if s is not None and t_arb < s[1] and self._queues.count(s[0]) == self._queues.n:
+                t_arb = s[1]  # only the suspended node has frames: it starts when its suspension ends
             if t_arb < t:
                 t = t_arb
+        if self._recover_at < t:
+            t = self._recover_at
         return t
 
     def _process(self, t: int) -> None:
@@ -323,12 +385,15 @@ class BusModel(BroadcastPort):
         tx = self._tx
         if tx is not None and tx.t_done == t:
             self._finish(tx)
+        elif self._recover_at == t:
+            self._recover(t)
         elif self._arrivals and self._arrivals[0][0] == t:
             while self._arrivals and self._arrivals[0][0] == t:
                 _, seq, node, rec, msg, babbler = heapq.heappop(self._arrivals)
                 if node in self._bus_off:
-                    rec.outcome = "bus-off"
-                    self._babble_of.pop(rec, None)
+                    self._drop(rec)
+                    if babbler >= 0 and self._babblers[babbler].period_ns:  # it keeps trying
+                        self._push_babble(babbler, t + self._babblers[babbler].period_ns)
                     continue
                 self._queues.push((msg.arbitration_id, seq, node, rec, msg))
                 if babbler >= 0 and self._babblers[babbler].period_ns:
@@ -337,7 +402,17 @@ class BusModel(BroadcastPort):
             self._arbitrate(t)
 
     def _arbitrate(self, t: int) -> None:
-        item = self._queues.pop_winner(t)
+        s = self._suspended
+        if s is not None and t < s[1]:
+            item = self._queues.pop_winner_without(s[0], t)
+        else:
+            item = self._queues.pop_winner(t)
+        self._suspended = None
+        if self._recovery_need:  # the SOF ends the recessive stretch: bus-off nodes count what it held
+            seen = (t - self._recessive_since) // (RECOVERY_SEQUENCE_BITS * self.bit_ns)
+            for off in self._recovery_need:
+                self._recovery_need[off] -= seen
+            self._recover_at = _INF
         _, _, node, rec, msg = item
         corrupt = False
         for rule in self._injections:
@@ -361,7 +436,8 @@ class BusModel(BroadcastPort):
             self._free_ns = tx.t_done + IFS_BITS * bit
             self.busy_ends.append(self._free_ns)
             rec.t_start_ns, rec.t_delivered_ns, rec.outcome = tx.t_start, tx.t_done, "delivered"
-            self._tec[tx.node] = max(self._tec.get(tx.node, 0) - 1, 0)
+            if self._errors.touched:
+                self._after_frame(tx.node, tx.t_done)
             self._bus.deliver(msg, tx.t_done, tx.node)
             index = self._babble_of.pop(rec, -1)
             if index >= 0 and not self._babblers[index].period_ns:
@@ -371,16 +447,58 @@ class BusModel(BroadcastPort):
         self._bus.log.write(error_frame(tx.t_done, self._bus.channel_name))
         self._free_ns = tx.t_done + (ERROR_FRAME_BITS + IFS_BITS) * bit
         self.busy_ends.append(self._free_ns)
-        tec = self._tec[tx.node] = self._tec.get(tx.node, 0) + TEC_ERROR_STEP
-        if tec >= TEC_BUS_OFF:
+        errors = self._errors
+        errors.receive_error([n for n in self._nodes if n != tx.node and n not in self._bus_off], tx.t_done)
+        if errors.transmit_error(tx.node, tx.t_done):
             self._go_bus_off(tx.node, rec)
         else:
             self._queues.push(tx.item, front=True)
+            self._suspend_if_passive(tx.node)
+        self._recessive_from(self._free_ns - _RECESSIVE_TAIL_BITS * bit)
+
+    def _after_frame(self, sender: str, t_ns: int) -> None:
+        """The counters after a successful frame (once any error has happened): TEC and RECs down by one."""
+        self._errors.transmit_ok(sender, t_ns)
+        self._errors.receive_ok(sender, t_ns)
+        self._suspend_if_passive(sender)
+        self._recessive_from(self._free_ns - _RECESSIVE_TAIL_BITS * self.bit_ns)
+
+    def _suspend_if_passive(self, node: str) -> None:
+        """An error-passive transmitter waits 8 bit times after the intermission before it may send again."""
+        if self._errors.state(node) is ErrorState.PASSIVE:
+            self._suspended = (node, self._free_ns + SUSPEND_TRANSMISSION_BITS * self.bit_ns)
+
+    def _recessive_from(self, t_ns: int) -> None:
+        """A stretch of recessive bits began at ``t_ns``: when the first bus-off node will have seen enough."""
+        self._recessive_since = t_ns
+        if self._recovery_need:
+            need = min(self._recovery_need.values())
+            self._recover_at = t_ns + need * RECOVERY_SEQUENCE_BITS * self.bit_ns
+
+    def _recover(self, t: int) -> None:
+        """Every bus-off node whose 128th sequence of 11 recessive bits ends at ``t`` is error-active again."""
+        seen = (t - self._recessive_since) // (RECOVERY_SEQUENCE_BITS * self.bit_ns)
+        for node in [n for n, need in self._recovery_need.items() if need <= seen]:
+            del self._recovery_need[node]
+            self._bus_off.discard(node)
+            self._errors.recover(node, t)
+            for index, b in enumerate(self._babblers):
+                if b.node == node and not b.period_ns:
+                    self._push_babble(index, t)
+        self._recover_at = _INF
+        self._recessive_from(self._recessive_since)
+
+    def _drop(self, rec: FrameRecord) -> None:
+        """The frame vanishes: its sender is bus-off."""
+        rec.outcome = "bus-off"
+        self._babble_of.pop(rec, None)
+        if not rec.babble:
+            self._errors.dropped(rec.node)
 
     def _go_bus_off(self, node: str, failed: FrameRecord) -> None:
         self._bus_off.add(node)
-        failed.outcome = "bus-off"
-        self._babble_of.pop(failed, None)
+        if self.bus_off_recovery:
+            self._recovery_need[node] = RECOVERY_SEQUENCES
+        self._drop(failed)
         for _, _, _, rec, _ in self._queues.drain(node):
-            rec.outcome = "bus-off"
-            self._babble_of.pop(rec, None)
+            self._drop(rec)
