@@ -84,8 +84,8 @@ def test_the_error_passive_threshold_is_tec_or_rec_above_127() -> None:
     fc.receive_error(["b"], 200)
     fc.receive_error(["b"], 210)
     assert (fc.rec("b"), fc.state("b")) == (129, ErrorState.PASSIVE)
-    fc.receive_ok("a", 250)  # above 127 a success sets the REC back to 127: error-active again
-    assert (fc.rec("b"), fc.state("b")) == (127, ErrorState.ACTIVE)
+    fc.receive_ok("a", 250)  # above 127 a success sets the REC to 119 (the standard: 119..127): error-active
+    assert (fc.rec("b"), fc.state("b")) == (119, ErrorState.ACTIVE)
     a, b = fc.report("a", 1000), fc.report("b", 1000)
     assert (a.error_passive_entries, a.error_passive_ns) == (1, 130 - 100)
     assert (b.error_passive_entries, b.error_passive_ns) == (1, 250 - 200)

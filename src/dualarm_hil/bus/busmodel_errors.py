@@ -18,8 +18,9 @@ REC_ERROR_STEP = 1
 #: A counter above this makes the node error-passive; a TEC above :data:`BUS_OFF_LIMIT` makes it bus-off.
 ERROR_PASSIVE_LIMIT = 127
 BUS_OFF_LIMIT = 255
-#: Where a successful reception puts a REC above the error-passive limit (the standard allows 119..127).
-REC_AFTER_PASSIVE_RECEPTION = ERROR_PASSIVE_LIMIT
+#: Where a successful reception puts a REC above the error-passive limit (the standard allows 119..127): the
+#: lowest, so that a receiver at the limit needs 9 more errors to turn error-passive again, not 1.
+REC_AFTER_PASSIVE_RECEPTION = 119
 #: A bus-off node recovers after this many sequences of this many consecutive recessive bits.
 RECOVERY_SEQUENCES = 128
 RECOVERY_SEQUENCE_BITS = 11
@@ -163,7 +164,7 @@ class FaultConfinement:
 
     def receive_ok(self, sender: str, t_ns: int) -> None:
         """A frame of ``sender`` was received correctly by every other node that is not bus-off: REC -= 1, or
-        back to 127 from above it."""
+        down to 119 from above 127."""
         for name in list(self._rec_nonzero):
             n = self._nodes[name]
             if name == sender or n.state is ErrorState.BUS_OFF:
