@@ -81,6 +81,8 @@ def test_realtime_summary_has_the_lockstep_schema_plus_timing(dual):
     for key in ("frames", "planner"):
         assert set(lockstep[key]) - set(rt[key]) == set(), key
     assert set(rt["joint_controllers"]) == set(lockstep["joint_controllers"])
+    assert rt["bus_errors"]["modelled"] is False and lockstep["bus_errors"]["modelled"] is True
+    assert rt["frames"]["bus_off"] is None and lockstep["frames"]["bus_off"] == 0
     timing = rt["timing"]
     assert timing["time_scale"] == 1.0 and timing["layout"] == "per-node"
     for node in ("plant", "PLANNER", *rt["joint_controllers"]):

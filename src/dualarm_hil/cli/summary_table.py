@@ -32,6 +32,43 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+#: Error-passive nodes the bus-errors row names (the most often error-passive first).
+PASSIVE_NODES_SHOWN = 3
+
+
+def _recovered(t: float | None) -> str:
+    return "not recovered" if t is None else f"recovered {t:.2f} s"
+
+
+def bus_errors_line(section: dict[str, Any]) -> str:
+    """The bus-errors row: error frames, bus-off per node, error-passive entries, frames dropped; "none".
+
+    e.g. "37 error frames; JC_A3 bus-off at 10.02 s (recovered 10.03 s); PLANNER error-passive 2×"; a node that
+    went bus-off more than once shows the count and its first and last bus-off."""
+    n = section.get("error_frames", 0)
+    parts = [f"{n} error frame{'' if n == 1 else 's'}"] if n else []
+    by_node: dict[str, list[dict[str, Any]]] = {}
+    for e in section.get("bus_off_events", []):
+        by_node.setdefault(e["node"], []).append(e)
+    for node, events in by_node.items():
+        first, last = events[0], events[-1]
+        if len(events) == 1:
+            parts.append(f"{node} bus-off at {first['t_s']:.2f} s ({_recovered(first['recovered_t_s'])})")
+        else:
+            parts.append(f"{node} bus-off {len(events)}× (first at {first['t_s']:.2f} s, "
+                         f"{_recovered(first['recovered_t_s'])}; last at {last['t_s']:.2f} s, "
+                         f"{_recovered(last['recovered_t_s'])})")
+    passive = sorted(((r["error_passive_entries"], node) for node, r in section.get("nodes", {}).items()
+                      if r["error_passive_entries"]), key=lambda e: -e[0])
+    parts += [f"{node} error-passive {n}×" for n, node in passive[:PASSIVE_NODES_SHOWN]]
+    if len(passive) > PASSIVE_NODES_SHOWN:
+        parts.append(f"{len(passive) - PASSIVE_NODES_SHOWN} more nodes error-passive (summary.json)")
+    if section.get("frames_dropped_bus_off"):
+        parts.append(f"{section['frames_dropped_bus_off']} frames dropped while their sender was bus-off")
+    text = "; ".join(parts) or "none"
+    return text if section.get("modelled") else f"{text} (counters not measured)"
+
+
 def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
     """The human-readable summary table of a run."""
     from rich.markup import escape
@@ -59,6 +96,8 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
     rows.append(("frames sent / rejected", f"{fr['sent']} / {fr['rejected']}"))
     if fr.get("lost"):
         rows.append(("frames lost on the bus", str(fr["lost"])))
+    if fr.get("bus_off"):
+        rows.append(("frames dropped (sender bus-off)", f"[red]{fr['bus_off']}[/red]"))
     stale = summary["planner"]["stale_inputs"]
     rows.append(("stale planner inputs", ", ".join(f"{k}×{v}" for k, v in stale.items()) or "none"))
     if summary.get("jc_safe_hold"):
@@ -66,6 +105,9 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
         at_end = summary["jc_safe_hold_at_end"]
         rows.append(("JC SAFE_HOLD entries", f"[red]{summary['jc_safe_hold']}[/red] ({causes}); "
                      + (f"[red]still in it: {', '.join(at_end)}[/red]" if at_end else "all reset by the planner")))
+    if "bus_errors" in summary:
+        line = bus_errors_line(summary["bus_errors"])
+        rows.append(("bus errors", line if line.startswith("none") else f"[red]{escape(line)}[/red]"))
     bus = summary.get("bus", {})
     if bus.get("model") == "bit-level":
         load = bus["load_pct"]

@@ -116,7 +116,9 @@ def realtime_summary(cfg: Any, reports: dict[str, dict[str, Any]], table: Array,
     summary = build_summary(cfg, nodes, table, t_ns=t_ns, wall_s=wall_s,
                             frames_sent=sum(rep.get("frames_sent", 0) for rep in reports.values()),
                             lost=bus.get("lost", 0), status=status, error=error,
-                            true_pose_at_close=true_pose_from_table(table, captures, Limits()))
+                            true_pose_at_close=true_pose_from_table(table, captures, Limits()),
+                            error_frames_seen=max([0] + [(r.get("bus") or {}).get("error_frames", 0)
+                                                         for r in reports.values()]))
     summary["bus"] = bus
     summary["timing"] = timing
     return summary

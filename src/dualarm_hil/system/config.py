@@ -61,6 +61,8 @@ class RunConfig:
     node_jitter_us: tuple[tuple[str, float], ...] = ()
     #: Probability that any frame is lost before its controller queue (seeded).
     loss: float = 0.0
+    #: A bus-off node rejoins after 128 × 11 recessive bits (ISO 11898-1); False keeps it off (docs/bus-model.md).
+    bus_off_recovery: bool = True
     #: Crystal error of every JC [ppm], plus a seeded uniform spread in [-spread, +spread] drawn per JC.
     jc_drift_ppm: float = 0.0
     jc_drift_spread_ppm: float = 0.0
@@ -138,6 +140,8 @@ class RunConfig:
                 problems.append(f"node_jitter_us: jitter of {node} must be >= 0 us, got {us!r}")
         if not (isinstance(self.loss, int | float) and 0.0 <= self.loss <= 1.0):
             problems.append(f"loss must be a probability in [0, 1], got {self.loss!r}")
+        if not isinstance(self.bus_off_recovery, bool):
+            problems.append(f"bus_off_recovery must be True or False, got {self.bus_off_recovery!r}")
         if not np.isfinite(self.jc_drift_spread_ppm) or self.jc_drift_spread_ppm < 0:
             problems.append(f"jc_drift_spread_ppm must be >= 0, got {self.jc_drift_spread_ppm!r}")
         elif not (np.isfinite(self.jc_drift_ppm)
@@ -152,7 +156,7 @@ class RunConfig:
         if self.bus == "ideal":
             modelled = [name for name, default in (("bitrate", 1_000_000), ("queue_policy", "priority"),
                                                    ("worst_case_stuffing", False), ("jitter_us", 0.0),
-                                                   ("node_jitter_us", ()), ("loss", 0.0))
+                                                   ("node_jitter_us", ()), ("loss", 0.0), ("bus_off_recovery", True))
                         if getattr(self, name) != default]
             if modelled:
                 problems.append(f"{', '.join(modelled)}: only with bus='model' (the ideal channel has no bit "

@@ -18,6 +18,7 @@ from dualarm_hil.bus.channel import IdealChannel
 from dualarm_hil.bus.channel_log import DEFAULT_CHANNEL_NAME, LogTarget, TeeListener
 from dualarm_hil.executors.lockstep import LockstepExecutor
 from dualarm_hil.system.assembly import System, build_system
+from dualarm_hil.system.bus_errors import modelled_bus_errors, unmodelled_bus_errors
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.recorder import Recorder
 from dualarm_hil.system.reports import node_reports
@@ -59,7 +60,7 @@ def make_channel(cfg: RunConfig, log_path: Path | None, rng: np.random.Generator
         injections.append(Injection(delay_ns=delay_ns, jitter_ns=jitter_ns, loss=float(cfg.loss)))
     injections += [Injection(node=node, jitter_ns=int(round(us * 1000))) for node, us in cfg.node_jitter_us if us]
     return BusModel(cfg.bitrate, queue_policy=cfg.queue_policy, rng=rng, injections=injections,
-                    worst_case_stuffing=cfg.worst_case_stuffing, log=log)
+                    worst_case_stuffing=cfg.worst_case_stuffing, log=log, bus_off_recovery=cfg.bus_off_recovery)
 
 
 def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: ProgressFn | None = None,
@@ -112,7 +113,10 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     bus = bus_summary(cfg, channel, system, ex.now_ns)
     summary = build_summary(cfg, node_reports(system), table, t_ns=ex.now_ns, wall_s=wall, frames_sent=frames_sent,
                             lost=bus.get("lost", 0), status=status, error=error,
-                            true_pose_at_close=true_pose_at_close(system.plant, system.robot.limits))
+                            true_pose_at_close=true_pose_at_close(system.plant, system.robot.limits),
+                            bus_off=bus.get("bus_off", 0),
+                            bus_errors=modelled_bus_errors(channel) if isinstance(channel, BusModel)
+                            else unmodelled_bus_errors(why="the ideal channel has no errors"))
     summary["bus"] = bus
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:

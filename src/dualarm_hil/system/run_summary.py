@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.robot.params import mission_arms
+from dualarm_hil.system.bus_errors import unmodelled_bus_errors
 from dualarm_hil.system.recorder import COLUMNS
 from dualarm_hil.system.summary import base_disturbance, momentum_drift, wheel_torque_range
 
@@ -47,6 +48,7 @@ class RunSummary(TypedDict, total=False):
     rw_torque_sampled_nm: list[float] | None
     momentum_drift: dict[str, float | None]
     frames: dict[str, Any]
+    bus_errors: dict[str, Any]
     final_errors: dict[str, dict[str, float]]
     planner: dict[str, Any]
     joint_controllers: dict[str, dict[str, Any]]
@@ -88,8 +90,14 @@ def rejected_by_reason(nodes: dict[str, dict[str, Any]]) -> dict[str, int]:
 
 def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t_ns: int, wall_s: float,
                   frames_sent: int | None, lost: int, status: str, error: str | None,
-                  true_pose_at_close: dict[str, Any]) -> RunSummary:
+                  true_pose_at_close: dict[str, Any], bus_off: int | None = None,
+                  bus_errors: dict[str, Any] | None = None, error_frames_seen: int = 0) -> RunSummary:
     """The summary of a run from its nodes' reports (by node name) and its trajectories ``table``.
+
+    ``lost`` counts frames dropped before their transmit queue, ``bus_off`` those that vanished because their
+    sender was bus-off (None: not measured). ``bus_errors`` is the modelled section
+    (`system.bus_errors.modelled_bus_errors`); without it the section says the counters are not measured and
+    gives ``error_frames_seen``.
 
     ``true_pose_at_close`` is the true handle pose at each close: the lockstep plant records it exactly, a
     real-time run reads it off the table (`system.summary.true_pose_from_table`).
@@ -120,7 +128,8 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
         "momentum_drift": momentum_drift(table),
         "frames": {"sent": frames_sent, "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
-                   "lost": lost},
+                   "lost": lost, "bus_off": bus_off},
+        "bus_errors": bus_errors if bus_errors is not None else unmodelled_bus_errors(error_frames_seen),
         "final_errors": {k: {"position_m": e[0], "orientation": e[1]}
                          for k, e in planner.get("final_errors", {}).items()},
         "planner": {"cycles": planner.get("cycles", 0), "planned": planner.get("planned", 0),
