@@ -89,6 +89,10 @@ class BusView:
     by_id: Mapping[int, float]
     rejections: Mapping[str, int]
     last_reject: str | None
+    #: Error frames seen since the start (python-can's ``is_error_frame``) and per second over the window: the
+    #: controllers' error counters are not on the wire, this is what a listener can know of bus errors.
+    error_frames: int = 0
+    error_frames_per_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,6 +136,7 @@ class DashboardModel:
         self.latest: dict[str, Decoded] = {}
         self.absorbed = 0
         self.decoded = 0
+        self.error_frames = 0
         self.first_t: float | None = None
         self.last_t: float | None = None
         self._joint_by_tlm = {j.tlm: j for j in self.catalog.joints}
@@ -160,6 +165,7 @@ class DashboardModel:
             name = result.name
         if msg.is_error_frame:
             family = ERROR_FAMILY
+            self.error_frames += 1
         elif name is None:
             family = UNKNOWN_FAMILY
         else:
@@ -270,7 +276,8 @@ class DashboardModel:
         rej = self.last_reject
         bus = BusView(self.stats.window_s, self.stats.frames_per_s(), self.stats.load(self.bitrate), self.bitrate,
                       families, self.stats.rate_by_id(), dict(self.codec.rejections),
-                      None if rej is None else f"{rej.reason.value}: {rej.detail}")
+                      None if rej is None else f"{rej.reason.value}: {rej.detail}", self.error_frames,
+                      rates.get(ERROR_FAMILY, 0.0))
         return DashboardView(cat, now, self.first_t, self.absorbed, self.decoded, tuple(joints), arms,
                              readings.get("SYNC"), self.planner_rate_hz(), self.sync_gaps, readings.get("ESTOP"),
                              readings, tuple(heartbeats), bus)

@@ -303,7 +303,8 @@ def system_panel(view: DashboardView, width: int = PANEL_WIDTHS[1]) -> Panel:
 
 
 def bus_panel(view: DashboardView, width: int = PANEL_WIDTHS[2]) -> Panel:
-    """Bus load (in the title), frames per second by message family, rejected frames (all reasons: status line)."""
+    """Bus load (in the title), frames per second by message family, rejected frames (all reasons: status line),
+    and, once any arrived, the error frames seen since the start and their rate."""
     bus = view.bus
     inner = width - 4
     widths = (inner - 4 - 6 - 2, 4, 6)
@@ -319,6 +320,8 @@ def bus_panel(view: DashboardView, width: int = PANEL_WIDTHS[2]) -> Panel:
         rows.append([(f"rejected {total}: {reasons}", "bold red")])
     else:
         rows.append([("rejected 0", "green")])
+    if bus.error_frames:
+        rows.append([(f"error frames {bus.error_frames} · {bus.error_frames_per_s:.0f}/s", "bold red")])
     title = f"bus · load {bus.load * 100:.1f} % · {bus.bitrate / 1e6:g} Mbit/s"
     return Panel(_rows(rows, widths, rights), title=title, box=box.ROUNDED, padding=(0, 1), width=width)
 
