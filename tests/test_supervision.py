@@ -8,7 +8,7 @@ import pytest
 
 from dualarm_hil.bus import load_database
 from dualarm_hil.bus.validate import attribute
-from dualarm_hil.planner.supervision import Supervisor, SupervisionConfig
+from dualarm_hil.planner.supervision import SupervisionConfig, Supervisor
 
 MS = 1_000_000
 CYCLE = 250 * MS
