@@ -1,5 +1,8 @@
 """The latency knobs of `dualarm-hil run` reach the components: bus model, bitrate, queues, jitter, loss,
-JC clock drift, counter tolerance, watchdog; each run's summary records them and the measured latencies."""
+JC clock drift, counter tolerance, watchdog; each run's summary records them and the measured latencies.
+
+The runs with frame loss switch supervision off: they study what the bus, the counters and the JCs do with lost
+frames, and with supervision on the planner would stop at the first node to miss two cycles in a row."""
 
 from __future__ import annotations
 
@@ -111,7 +114,7 @@ def _expected_skip_rejections(outcomes: list[str], tolerance: int) -> int:
 
 @pytest.mark.parametrize("tolerance", [1, 3])
 def test_lost_commands_are_rejected_exactly_as_the_counter_tolerance_says(tolerance):
-    result = run_capture(RunConfig(t_max_s=4.0, loss=0.3, seed=1, counter_tolerance=tolerance))
+    result = run_capture(RunConfig(t_max_s=4.0, loss=0.3, seed=1, counter_tolerance=tolerance, supervise=False))
     lost = 0
     for jc in result.system.joints:
         outcomes = [r.outcome for r in records_of(result, jc.cmd_name)]
@@ -124,17 +127,18 @@ def test_lost_commands_are_rejected_exactly_as_the_counter_tolerance_says(tolera
 
 
 def test_loss_with_the_default_tolerance_rejects_nothing_at_a_few_percent():
-    s = run_capture(RunConfig(t_max_s=4.0, loss=0.05, seed=0)).summary
+    s = run_capture(RunConfig(t_max_s=4.0, loss=0.05, seed=0, supervise=False)).summary
     assert s["frames"]["lost"] > 0
     assert s["frames"]["rejected"] == 0 and s["jc_safe_hold"] == 0
 
 
 def test_safe_hold_entries_are_counted_and_the_planner_resets_them_unless_told_not_to():
     """30 % loss with the strict tolerance trips the JC watchdogs; without recovery every JC stays stopped."""
-    kept = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1, recover_safe_hold=False)).summary
+    kept = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1, recover_safe_hold=False,
+                                        supervise=False)).summary
     assert kept["jc_safe_hold"] == len(kept["jc_safe_hold_at_end"]) == 12  # each JC once, never reset
     assert kept["jc_safe_hold_causes"] == {"watchdog": 12} and kept["planner"]["jc_resets"] == {}
-    recovered = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1))
+    recovered = run_capture(RunConfig(t_max_s=6.0, loss=0.3, seed=1, counter_tolerance=1, supervise=False))
     reset = recovered.summary
     assert sum(reset["planner"]["jc_resets"].values()) > 0
     assert len(reset["jc_safe_hold_at_end"]) < reset["jc_safe_hold"]
@@ -180,7 +184,7 @@ def test_the_watchdog_knob_reaches_the_jcs():
 
 
 def test_summary_records_the_knobs_and_per_frame_latencies_beside_the_wcrt():
-    s = run_capture(RunConfig(t_max_s=1.1, bitrate=500_000, jitter_us=100.0, loss=0.02)).summary
+    s = run_capture(RunConfig(t_max_s=1.1, bitrate=500_000, jitter_us=100.0, loss=0.02, supervise=False)).summary
     cfg = s["config"]
     assert (cfg["bitrate"], cfg["jitter_us"], cfg["loss"], cfg["queue_policy"]) == (500_000, 100.0, 0.02, "priority")
     f = s["bus"]["frames"]["JC_CMD_A1"]

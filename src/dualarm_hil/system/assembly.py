@@ -89,11 +89,19 @@ def build_system(cfg: RunConfig) -> System:
                          gains=VelocityGains(cfg.k_position, cfg.k_orientation),
                          compensate_latency=cfg.compensate_latency, capture_policy=cfg.capture_policy,
                          recover_safe_hold=cfg.recover_safe_hold,
-                         supervision=SupervisionConfig(enabled=cfg.supervise, misses=cfg.supervision_misses,
-                                                       stream_frames_per_cycle=cfg.telemetry_stream_hz / cfg.cycle_hz),
+                         supervision=supervision_config(cfg),
                          fault_reaction=cfg.fault_reaction)
     planner = PlannerNode(robot, pcfg)
     return System(robot, plant, joints, cameras, gnc, rwc, eecs, planner, bus_rng)
+
+
+def supervision_config(cfg: RunConfig) -> SupervisionConfig:
+    """How the planner watches the nodes in this run: the run's misses, its JCs' telemetry stream, and a boot
+    timeout that waits out the slowest sensor's latency (a camera 3 s late sends its first frame at 3 s)."""
+    latency_ns = int(round(max(cfg.camera_latency_ms, cfg.gnc_latency_ms) * MS))
+    return SupervisionConfig(enabled=cfg.supervise, misses=cfg.supervision_misses,
+                             stream_frames_per_cycle=cfg.telemetry_stream_hz / cfg.cycle_hz,
+                             boot_timeout_ns=SupervisionConfig().boot_timeout_ns + latency_ns)
 
 
 def jc_drifts_ppm(cfg: RunConfig, rng: np.random.Generator) -> list[float]:
