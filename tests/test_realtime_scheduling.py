@@ -69,11 +69,37 @@ def test_the_command_line_takes_auto_off_or_a_number():
         rt_priority_choice("high")
 
 
+class _Urgent:
+    """A component whose ``sync`` job, every 250 ns, is urgent (``urgent=False``: the same job, not urgent)."""
+
+    name, period_ns, phase_ns = "urgent", 1, 0
+
+    def __init__(self, urgent: bool = True) -> None:
+        self.urgent = urgent
+
+    def jobs(self):
+        from dualarm_hil.component import Job
+
+        return (Job("sync", 250, 0, urgent=self.urgent),)
+
+    def step(self, t_ns, rx):
+        return []
+
+
+def _executor_with(*components):
+    from dualarm_hil.executors.clock import RunClock
+    from dualarm_hil.executors.realtime import RealtimeExecutor
+
+    ex = RealtimeExecutor(None, RunClock(1))
+    for component in components:
+        ex.add(component, can_node=False)
+    return ex
+
+
 def test_the_planner_process_runs_only_its_urgent_releases_at_its_own_priority(monkeypatch):
     from types import SimpleNamespace
 
     from dualarm_hil.realtime.node_main import NodeProcess
-    from dualarm_hil.realtime.roles import Hosted
 
     calls = []
     monkeypatch.setattr(os, "sched_getscheduler", lambda _pid: os.SCHED_FIFO, raising=False)
@@ -81,18 +107,30 @@ def test_the_planner_process_runs_only_its_urgent_releases_at_its_own_priority(m
                         raising=False)
     node = NodeProcess.__new__(NodeProcess)
     node.args = SimpleNamespace(rt_priority=12, rt_priority_background=10)
-    switch = node._priority_switch(Hosted(urgent=lambda t_ns: t_ns % 250 == 0))
+    switch = node._priority_switch(_executor_with(_Urgent()))
     for release in (0, 1, 2, 250, 251):
         switch(release)
     assert calls == [10, 12, 10]  # down after SYNC, up for the next urgent release, down again
     node.args = SimpleNamespace(rt_priority=12, rt_priority_background=12)
     with pytest.raises(ValueError, match="below --rt-priority 12"):
-        node._priority_switch(Hosted(urgent=lambda t_ns: True))
+        node._priority_switch(_executor_with(_Urgent()))
     node.args = SimpleNamespace(rt_priority=12, rt_priority_background=None)
-    assert node._priority_switch(Hosted(urgent=lambda t_ns: True)) is None
+    assert node._priority_switch(_executor_with(_Urgent())) is None
 
 
-def test_the_planner_role_takes_its_urgent_releases_from_the_planner_s_declared_jobs():
+def test_a_process_whose_components_declare_no_urgent_job_keeps_every_release_at_its_own_priority(monkeypatch):
+    from types import SimpleNamespace
+
+    from dualarm_hil.realtime.node_main import NodeProcess
+
+    monkeypatch.setattr(os, "sched_getscheduler", lambda _pid: os.SCHED_FIFO, raising=False)
+    node = NodeProcess.__new__(NodeProcess)
+    node.args = SimpleNamespace(rt_priority=12, rt_priority_background=10)
+    # jobs, none urgent (the sensors' heartbeat): no switch, nothing runs below --rt-priority
+    assert node._priority_switch(_executor_with(_Urgent(urgent=False))) is None
+
+
+def test_the_planner_s_urgent_releases_come_from_its_declared_jobs_through_the_executor():
     from types import SimpleNamespace
 
     from dualarm_hil.planner.node import PlannerConfig, PlannerNode
@@ -102,9 +140,10 @@ def test_the_planner_role_takes_its_urgent_releases_from_the_planner_s_declared_
     ms = 1_000_000
     planner = PlannerNode(build_robot("dual"), PlannerConfig(cycle_ns=125 * ms, compute_ns=30 * ms))
     hosted = host_planner(SimpleNamespace(planner=planner))
-    assert hosted.urgent is not None
-    assert [t for t in range(0, 300 * ms, ms) if hosted.urgent(t)] == [0, 30 * ms, 125 * ms, 155 * ms, 250 * ms,
-                                                                       280 * ms]
+    ex = _executor_with(*(c for c, _opts in hosted.components))
+    assert ex.has_urgent_jobs
+    assert [t for t in range(0, 300 * ms, ms) if ex.urgent(t)] == [0, 30 * ms, 125 * ms, 155 * ms, 250 * ms,
+                                                                   280 * ms]
 
 
 def test_the_collector_watch_counts_collections_and_their_longest_pause():

@@ -119,6 +119,8 @@ class RealtimeExecutor:
         self.prepoll_ns = int(prepoll_ns)
         self.prepolls = 0
         self._slots: list[_Slot] = []
+        #: per component with urgent declared jobs: its release offset and those jobs (`urgent`)
+        self._urgent: list[tuple[int, tuple[Job, ...]]] = []
         self.now_ns = 0
         self.frames_sent = 0
         self.local_deliveries = 0
@@ -150,6 +152,9 @@ class RealtimeExecutor:
             raise ValueError(f"component {name!r} is a CAN node but this executor has no bus")
         jobs = declared_jobs(component, period, phase)
         job_timing = {job.name: LoopTiming(self.clock.wall_period_ns(job.period_ns)) for job in jobs}
+        urgent = tuple(job for job in jobs if job.urgent)
+        if urgent:
+            self._urgent.append((offset_ns, urgent))
         self._slots.append(_Slot(component, name, period, phase + offset_ns, offset_ns, priority, can_node,
                                  LoopTiming(self.clock.wall_period_ns(period)), after_step, jobs, job_timing))
 
@@ -167,10 +172,16 @@ class RealtimeExecutor:
         release doing two jobs counts for both; an overrun is the job's step ending after its next release)."""
         return {s.name: {job: t.summary() for job, t in s.job_timing.items()} for s in self._slots if s.jobs}
 
+    @property
+    def has_urgent_jobs(self) -> bool:
+        """True when a component declares an urgent job: only then do this process's releases differ in the
+        priority they need (`urgent`)."""
+        return bool(self._urgent)
+
     def urgent(self, release_ns: int) -> bool:
         """True when a component releases an urgent declared job at ``release_ns`` (bus ns, offsets included):
         the process must wake for it at its own real-time priority."""
-        return any(job.urgent for s in self._slots if s.jobs for job in jobs_due(s.jobs, release_ns - s.offset_ns))
+        return any(job.due(release_ns - offset) for offset, jobs in self._urgent for job in jobs)
 
     def traces(self) -> dict[str, dict[str, Any]]:
         """Per component, every cycle's lateness and step duration (wall ns, in release order) with the grid it was

@@ -18,7 +18,7 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can.cli
 
@@ -35,6 +35,9 @@ from dualarm_hil.realtime.roles import JC_OFFSET_NS, Hosted
 from dualarm_hil.realtime.shm import SharedBlockError, WireBlock
 from dualarm_hil.realtime.shm_wires import JOINTS
 from dualarm_hil.realtime.transport import BusPort, BusSpec, resolve_bus
+
+if TYPE_CHECKING:
+    from dualarm_hil.executors.realtime import RealtimeExecutor
 
 #: How long a node waits for the wire block and for the plant's first encoder sample.
 ATTACH_TIMEOUT_S = 60.0
@@ -68,8 +71,8 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run the loop SCHED_FIFO at priority N (needs CAP_SYS_NICE; default: normal scheduling)")
     g.add_argument("--rt-priority-background", type=int, default=None, metavar="N",
-                   help="with --rt-priority, run the steps that are not deadline-critical (all but the planner's "
-                        "SYNC and plan jobs) at this lower SCHED_FIFO priority")
+                   help="with --rt-priority, run the releases that do no urgent declared job (all but the "
+                        "planner's SYNC and plan) at this lower SCHED_FIFO priority")
     g.add_argument("--prepoll-us", type=float, default=0.0, metavar="US",
                    help="wake US before each release to take the frames in, so that the step starts on time "
                         "(what a board's CAN receive interrupt does; useful where every frame reaches every "
@@ -207,7 +210,6 @@ class NodeProcess:
                     bus.shutdown()
                 return 0
             self.clock = clock = RunClock(epoch, time_scale)
-            from dualarm_hil.executors.realtime import RealtimeExecutor
             from dualarm_hil.realtime.transport import node_ids
 
             if bus is not None:
@@ -215,6 +217,8 @@ class NodeProcess:
 
                 own, accept = node_ids(load_database(), hosted.dbc_nodes)
                 port = BusPort(bus, clock, own_ids=own, accept_ids=accept | hosted.accept_ids)
+            from dualarm_hil.executors.realtime import RealtimeExecutor
+
             executor = RealtimeExecutor(port, clock, prepoll_ns=int(round(args.prepoll_us * 1e3)))
             for component, opts in hosted.components:
                 executor.add(component, **opts)
@@ -225,7 +229,7 @@ class NodeProcess:
             until = None if args.duration is None else int(round(args.duration * 1e9))
             cpu0 = time.process_time()
             with GcWatch() as collector:
-                stats = executor.run(until_ns=until, should_stop=stop, before_wait=self._priority_switch(hosted))
+                stats = executor.run(until_ns=until, should_stop=stop, before_wait=self._priority_switch(executor))
             self.report["gc"] = collector.report()
             self.report["loop_cpu_s"] = time.process_time() - cpu0
             self.report["status"] = "stopped" if stats.stopped else "completed"
@@ -244,16 +248,19 @@ class NodeProcess:
             restore()
         return 1 if failed else 0
 
-    def _priority_switch(self, hosted: Hosted) -> Callable[[int], None] | None:
+    def _priority_switch(self, executor: RealtimeExecutor) -> Callable[[int], None] | None:
         """With --rt-priority and --rt-priority-background: before sleeping towards each release, the priority its
-        steps need (an urgent release must wake the process at its own priority, not behind the JCs)."""
-        high, low, urgent = self.args.rt_priority, self.args.rt_priority_background, hosted.urgent
-        if high is None or low is None or urgent is None or os.sched_getscheduler(0) != os.SCHED_FIFO:
+        steps need (an urgent release must wake the process at its own priority, not behind the JCs). Which
+        releases are urgent the executor says from its components' declared jobs (`RealtimeExecutor.urgent`); a
+        process whose components declare no urgent job runs every release at --rt-priority."""
+        high, low = self.args.rt_priority, self.args.rt_priority_background
+        if high is None or low is None or not executor.has_urgent_jobs or os.sched_getscheduler(0) != os.SCHED_FIFO:
             return None
         if not 1 <= low < high:
             raise ValueError(f"--rt-priority-background {low} must be 1..{high - 1} (below --rt-priority {high})")
         params = {True: os.sched_param(high), False: os.sched_param(low)}
         now = [True]
+        urgent = executor.urgent
 
         def switch(release_ns: int) -> None:
             want = urgent(release_ns)

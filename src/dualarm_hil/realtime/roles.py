@@ -46,17 +46,12 @@ class Hosted:
     reporters: list[Callable[[Path | None], dict[str, Any]]] = field(default_factory=list)
     #: A wire block this process created (a stand-alone plant): it closes and unlinks it at the end.
     block: WireBlock | None = None
-    #: The releases (bus ns) whose steps are deadline-critical (the planner's SYNC and plan jobs); under SCHED_FIFO
-    #: with a background priority, the process runs only those at its own priority and the rest below it.
-    urgent: Callable[[int], bool] | None = None
 
     def merge(self, other: Hosted) -> Hosted:
         """Both sets of components in one process."""
-        a, b = self.urgent, other.urgent
-        urgent = a or b if a is None or b is None else (lambda t_ns: a(t_ns) or b(t_ns))
         return Hosted(self.components + other.components, self.dbc_nodes + other.dbc_nodes,
                       self.accept_ids | other.accept_ids, self.reporters + other.reporters,
-                      self.block or other.block, urgent)
+                      self.block or other.block)
 
     def report(self, out_dir: Path | None) -> dict[str, Any]:
         """Every node's report, by node name."""
@@ -171,9 +166,8 @@ def host_planner(system: Any) -> Hosted:
         cycles = sorted(jobs.jobs)
         return {"PLANNER": {**planner_report(planner), "jobs": [jobs.jobs[k] for k in cycles], "job_cycles": cycles}}
 
-    urgent_jobs = [job for job in planner.jobs() if job.urgent]  # SYNC and plan (the planner has no offset)
-    return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report],
-                  urgent=lambda t_ns: any(job.due(t_ns) for job in urgent_jobs))
+    # its urgent releases (SYNC and plan) the executor takes from the planner's declared jobs
+    return Hosted([(planner, {"priority": -1, "after_step": jobs.observe})], ["PLANNER"], set(), [report])
 
 
 def host_sensors(system: Any, block: WireBlock, now_ns: NowFn) -> Hosted:
