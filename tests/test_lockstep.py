@@ -284,6 +284,39 @@ def test_a_component_with_declared_jobs_is_stepped_at_its_job_instants_and_when_
     assert list(timing) == ["jobbed"] and timing["jobbed"]["a"]["steps"] == 3 and timing["jobbed"]["b"]["steps"] == 2
 
 
+class Echo(Jobbed):
+    """A Jobbed that answers each frame it takes in 3 ms later: an event-driven job (`Wakeup`) named ``echo``."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.due: list[int] = []
+
+    def step(self, t_ns: int, rx):
+        super().step(t_ns, rx)
+        self.due += [t_ns + 3 * MS for _ in rx]
+        while self.due and self.due[0] <= t_ns:
+            self.due.pop(0)
+        return []
+
+    def wakeup(self):
+        from dualarm_hil.component import Wakeup
+
+        return Wakeup("echo", self.due[0]) if self.due else None
+
+
+def test_a_component_is_also_stepped_where_the_wakeup_it_scheduled_has_come() -> None:
+    ex = LockstepExecutor(IdealChannel())
+    echo = Echo("echo")
+    sender = Recorder("sender", 100 * MS, 5 * MS, send=lambda t: [frame(0x10)])
+    ex.add(echo)
+    ex.add(sender)
+    stats = ex.run_until(20 * MS)
+    # jobs at 0, 4, 10, 14, 20; the frame taken in at 6 ms, its echo due at 9 ms (no job, no frame there)
+    assert echo.steps == [0, 4 * MS, 6 * MS, 9 * MS, 10 * MS, 14 * MS, 20 * MS]
+    assert stats.idle == 21 - 7
+    assert ex.job_timing()["echo"]["echo"]["steps"] == 1  # timed under the wake-up's name
+
+
 def test_declared_jobs_off_the_component_s_steps_or_twice_named_are_refused() -> None:
     from dualarm_hil.component import Job
 

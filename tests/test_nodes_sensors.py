@@ -214,3 +214,48 @@ def test_gnc_pitch_outside_the_dbc_range_is_sent_clipped_and_invalid_and_inside_
     assert outside["Pitch"] == pytest.approx(1.5708, abs=1e-5) and outside["Valid"] == 0
     inside = gnc_sample([0.0, 1.5, 0.0], [0.0, 0.0, 0.0])["GNC_ATT"]
     assert inside["Pitch"] == pytest.approx(1.5, abs=1e-5) and inside["Valid"] == 1
+
+
+# -- jobs --------------------------------------------------------------------------------------------------------
+
+def test_a_sensor_declares_its_heartbeat_and_wakes_for_its_report_its_latency_after_the_sync() -> None:
+    from dualarm_hil.component import Job, Wakeup
+
+    node, cam = camera_node("a")
+    assert node.jobs() == (Job("heartbeat", 1000 * MS, 0),) and node.wakeup() is None
+    cam.push([0.1, 0.0, 0.0], [0.0, 0.0, 0.0], t_ns=990 * MS)
+    node.step(1000 * MS, [sync(1000 * MS)])
+    assert node.wakeup() == Wakeup("report", 1020 * MS)
+    node.step(1020 * MS, [])
+    assert node.wakeup() is None
+
+
+def test_a_sensor_in_lockstep_is_stepped_only_at_a_sync_its_report_and_its_heartbeats() -> None:
+    from dualarm_hil.bus.channel import IdealChannel
+    from dualarm_hil.executors.lockstep import LockstepExecutor
+
+    class Planner:
+        """SYNC at each 250 ms cycle start."""
+
+        name, period_ns, phase_ns = "PLANNER", CYCLE, 0
+
+        def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
+            return [sync(t_ns, t_ns // CYCLE)]
+
+    gnc = GncNode(cast(StarSensor, FakeStar([0.0, 0.0, 0.0])), cast(Gyro, FakeGyro([0.0, 0.0, 0.0])),
+                  codec=Codec(node="GNC"))
+    steps: list[int] = []
+    step = gnc.step
+
+    def counted(t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
+        steps.append(t_ns)
+        return step(t_ns, rx)
+
+    gnc.step = counted  # type: ignore[method-assign]
+    ex = LockstepExecutor(IdealChannel())
+    ex.add(Planner())
+    ex.add(gnc)
+    stats = ex.run_until(1000 * MS)
+    syncs = [k * CYCLE + MS for k in range(4)]  # each SYNC taken in at the next 1 ms tick
+    assert steps == sorted({0, 1000 * MS, *syncs, *(t + GNC_LATENCY for t in syncs)})
+    assert gnc.sent == 4 and stats.idle == 1001 - len(steps)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -52,6 +52,37 @@ class Job:
         return t_ns >= self.phase_ns and (t_ns - self.phase_ns) % self.period_ns == 0
 
 
+@dataclass(frozen=True)
+class Wakeup:
+    """An event-driven job a component has scheduled itself: ``name`` is due at its first step at or after ``t_ns``.
+
+    A periodic `Job` cannot say when work follows an event: a sensor samples on the SYNC it receives and reports
+    its processing latency later, whenever that SYNC came. A component with declared jobs says so with an optional
+    ``wakeup()`` method returning the earliest such job it has pending (None: none), as a Drake LeafSystem tells
+    its simulator its next update time. Executors ask after each of its steps (only a step changes it) and step
+    it where the wake-up has come, as where a declared job is due or frames arrived.
+    """
+
+    name: str
+    t_ns: int
+
+
+def wakeup_method(component: object) -> Callable[[], Wakeup | None] | None:
+    """The component's ``wakeup`` method (`Wakeup`), or None when it has none."""
+    wakeup = getattr(component, "wakeup", None)
+    if wakeup is None:
+        return None
+    if not callable(wakeup):
+        raise TypeError(f"component {getattr(component, 'name', component)!r}: wakeup must be a method returning "
+                        f"a Wakeup or None, got {wakeup!r}")
+    return wakeup
+
+
+def woken(wake: Wakeup | None, t_ns: int) -> bool:
+    """True when a pending wake-up has come by ``t_ns``."""
+    return wake is not None and wake.t_ns <= t_ns
+
+
 def jobs_due(jobs: Iterable[Job], t_ns: int) -> tuple[Job, ...]:
     """The jobs of ``jobs`` due at ``t_ns``, in declaration order (none: an idle step)."""
     return tuple(job for job in jobs if job.due(t_ns))
@@ -92,7 +123,10 @@ class Component(Protocol):
     A component may also have a ``jobs() -> tuple[Job, ...]`` method declaring its periodic jobs (every instant
     of a job is one of its step instants; a step may do several jobs, or none and only take in frames): who
     times, schedules or prioritises its steps asks which jobs a step at ``t_ns`` does (`jobs_due`) instead of
-    repeating the component's own phase tests. Without one, every step is the component's single job.
+    repeating the component's own phase tests. Without one, every step is the component's single job. A
+    component with declared jobs may also have a ``wakeup() -> Wakeup | None`` method: the event-driven job it has
+    scheduled itself (`Wakeup`). Such a component promises that a step with no frames, no job due and no wake-up
+    come does nothing, so both executors skip it.
     """
 
     name: str

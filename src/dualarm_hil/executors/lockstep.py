@@ -7,9 +7,11 @@ or write is handed to the channel and committed only after the last of them has 
 not depend on the order components were added or stepped in.
 
 A component that declares its periodic jobs (``jobs()``, `dualarm_hil.component.Job`) is stepped at an instant of
-its grid only when a job of it is due there or frames are waiting for it: its other steps would only return, so
-they are skipped (the component promises that a step with no frames and no job due does nothing). The steps
-that do a job are timed per job (`LockstepExecutor.job_timing`, wall clock; virtual time is unaffected).
+its grid only when a job of it is due there, frames are waiting for it, or the event-driven job it scheduled
+itself (``wakeup()``, `dualarm_hil.component.Wakeup`, asked after each of its steps) has come: its other steps
+would only return, so they are skipped (the component promises that such a step does nothing). The steps that
+do a job are timed per job, a wake-up under its own name (`LockstepExecutor.job_timing`, wall clock; virtual
+time is unaffected).
 """
 
 from __future__ import annotations
@@ -24,7 +26,16 @@ import can
 import numpy as np
 
 from dualarm_hil.bus.channel import Channel
-from dualarm_hil.component import Component, ComponentError, Job, declared_jobs, jobs_due
+from dualarm_hil.component import (
+    Component,
+    ComponentError,
+    Job,
+    Wakeup,
+    declared_jobs,
+    jobs_due,
+    wakeup_method,
+    woken,
+)
 from dualarm_hil.executors.latch import Latch, SupportsLatch
 from dualarm_hil.executors.timing import JobTimes
 
@@ -58,6 +69,9 @@ class _Slot:
     #: the component's declared jobs (none: every step is stepped), and the wall time of the steps doing each
     jobs: tuple[Job, ...] = ()
     times: dict[str, JobTimes] = field(default_factory=dict)
+    #: the component's ``wakeup`` method (with declared jobs only), and what it said after the last step
+    wakeup: Callable[[], Wakeup | None] | None = None
+    wake: Wakeup | None = None
 
 
 @dataclass(eq=False)
@@ -145,7 +159,9 @@ class LockstepExecutor:
         if self._started and first <= self._now:
             first += ((self._now - phase) // period + 1) * period
         slot = _Slot(component, component.name, period, priority, can_node, jobs,
-                     {job.name: JobTimes() for job in jobs})
+                     {job.name: JobTimes() for job in jobs}, wakeup_method(component) if jobs else None)
+        if slot.wakeup is not None:
+            slot.wake = slot.wakeup()
         if can_node:
             self.channel.attach(component.name, receive_own=receive_own)
         self._slots[component.name] = slot
@@ -223,10 +239,16 @@ class LockstepExecutor:
                             slots = [slots[i] for i in shuffle.permutation(len(slots))]
                         for slot in slots:
                             rx = take_rx(slot.name) if slot.can_node else []
-                            due = jobs_due(slot.jobs, t) if slot.jobs else ()
-                            if slot.jobs and not due and not rx:
-                                idle += 1  # nothing arrived, no job due: the step would only return
-                                continue
+                            due: tuple[str, ...] = ()
+                            if slot.jobs:
+                                due = tuple(job.name for job in jobs_due(slot.jobs, t))
+                                wake = slot.wake
+                                if woken(wake, t):
+                                    assert wake is not None
+                                    due += (wake.name,)
+                                elif not due and not rx:
+                                    idle += 1  # nothing arrived, no job due: the step would only return
+                                    continue
                             start = perf_counter_ns() if due else 0
                             try:
                                 out = slot.component.step(t, rx)
@@ -235,7 +257,12 @@ class LockstepExecutor:
                             if due:
                                 took = perf_counter_ns() - start
                                 for job in due:
-                                    slot.times[job.name].record(took)
+                                    times = slot.times.get(job)
+                                    if times is None:
+                                        times = slot.times[job] = JobTimes()
+                                    times.record(took)
+                            if slot.wakeup is not None:
+                                slot.wake = slot.wakeup()
                             steps += 1
                             if out:
                                 if not isinstance(out, list | tuple) or not slot.can_node:

@@ -2,6 +2,11 @@
 
 Each is triggered by SYNC, samples its sensor wire (`dualarm_hil.wires`) at that instant, and sends its frames
 after its processing latency, with the measurement's age (send time minus sampling time) in the frame.
+
+Their jobs, in the planner's model (`dualarm_hil.component`): the sample is the step at which a SYNC arrives
+(every executor steps a node where frames arrived), the report is event-driven (a `Wakeup` its processing
+latency after the sample, whenever the SYNC came), and the heartbeat is their one periodic `Job`. Every other
+1 ms tick does nothing, and the executors skip it.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import can
 import numpy as np
 
 from dualarm_hil.bus import Codec
+from dualarm_hil.component import Job, Wakeup
 from dualarm_hil.nodes.common import NodeBase
 from dualarm_hil.wires import CameraWire, GyroWire, StarSensorWire
 
@@ -38,6 +44,20 @@ class SyncSampledNode(NodeBase):
         self._pending: list[tuple[int, int, object]] = []
         self._seq = 0
         self.sent = 0
+        # the heartbeat is a periodic job where it falls on the ticks (HB once per second on 1 ms ticks); on
+        # ticks that do not divide its period nothing is declared, and every tick is stepped as before
+        hb = self.heartbeat_period_ns
+        self._jobs = (Job("heartbeat", hb, 0),) if hb % self.period_ns == 0 else ()
+
+    def jobs(self) -> tuple[Job, ...]:
+        """The node's periodic job: ``heartbeat`` once per heartbeat period (the sample and the report are
+        event-driven: a SYNC's arrival and `wakeup`)."""
+        return self._jobs
+
+    def wakeup(self) -> Wakeup | None:
+        """``report``, due when the oldest pending sample's processing latency has elapsed (None: none pending)."""
+        pending = self._pending
+        return Wakeup("report", pending[0][0]) if pending else None
 
     def sample(self) -> tuple[int, object]:
         """Read the sensor now: (sampling time in ns, reading)."""
@@ -58,9 +78,7 @@ class SyncSampledNode(NodeBase):
         return clipped, all(abs(clipped[name] - v) < 1e-12 for name, v in values.items())
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
-        """Sample on SYNC, send when the processing latency has elapsed."""
-        if not rx and (not self._pending or self._pending[0][0] > t_ns) and t_ns < self._next_heartbeat_ns:
-            return []  # nothing arrived, nothing due: the common case, kept cheap
+        """Sample on SYNC, send when the processing latency has elapsed (`wakeup`), and the heartbeat."""
         out: list[can.Message] = []
         for res, _t in self.decode_all(rx):
             if res.name == "SYNC":
