@@ -266,13 +266,16 @@ class JobbedRecorder(Recorder):
 
 def test_declared_jobs_are_timed_each_on_its_own_releases_and_say_which_releases_are_urgent():
     clock, tb = manual_clock()
-    jobbed = JobbedRecorder("jobbed", MS, tb, step_ns=100_000, slow_at=frozenset({14}), slow_ns=3 * MS)
+    jobbed = JobbedRecorder("jobbed", MS, tb, step_ns=100_000, slow_at=frozenset({3}), slow_ns=3 * MS)
     plain = Recorder("plain", MS, tb)
     ex = RealtimeExecutor(None, clock)
     ex.add(jobbed, can_node=False, offset_ns=MS // 2)
     ex.add(plain, can_node=False)
-    ex.run(until_ns=20 * MS)
-    assert [c[0] for c in jobbed.calls] == [k * MS for k in range(21)]  # every release is still run
+    stats = ex.run(until_ns=20 * MS)
+    # only the job releases are stepped (no frames can come: no bus); a plain component has every release
+    assert [c[0] for c in jobbed.calls] == [0, 4 * MS, 10 * MS, 14 * MS, 20 * MS]
+    assert [c[0] for c in plain.calls] == [k * MS for k in range(21)]
+    assert stats.idle == 21 - 5 and stats.cycles == 2 * 21
     timing = ex.job_timing()
     assert list(timing) == ["jobbed"] and timing["jobbed"]["sync"]["cycles"] == 3
     plan = timing["jobbed"]["plan"]
@@ -281,6 +284,54 @@ def test_declared_jobs_are_timed_each_on_its_own_releases_and_say_which_releases
     # urgent: the sync releases, at their offset; plan is not urgent, a plain component has no jobs
     assert [t for t in range(0, 21 * MS, MS // 2) if ex.urgent(t)] == [MS // 2, 10 * MS + MS // 2,
                                                                        20 * MS + MS // 2]
+
+
+def test_a_skipped_release_keeps_its_trace_entry_with_its_lateness_and_no_duration():
+    clock, tb = manual_clock()
+    # the 4 ms plan takes 3.2 ms: the releases of 5, 6 and 7 ms (skipped: no job) are woken late, back to back
+    jobbed = JobbedRecorder("jobbed", MS, tb, step_ns=100_000, slow_at=frozenset({1}), slow_ns=3_200_000)
+    ex = RealtimeExecutor(None, clock)
+    ex.add(jobbed, can_node=False)
+    ex.run(until_ns=10 * MS)
+    trace = ex.traces()["jobbed"]
+    assert len(trace["lateness_ns"]) == 11 and trace["first_release_ns"] == 0 and trace["period_ns"] == MS
+    assert list(trace["duration_ns"]) == [100_000, 0, 0, 0, 3_200_000, 0, 0, 0, 0, 0, 100_000]
+    assert list(trace["lateness_ns"])[4:9] == [0, 2_200_000, 1_200_000, 200_000, 0]
+    # the plan and the two skipped releases woken more than a period late overran, as idle steps did before
+    assert ex.timing()["jobbed"]["cycles"] == 11 and ex.timing()["jobbed"]["overruns"] == 3
+
+
+class JobbedEcho(JobbedRecorder):
+    """A JobbedRecorder that answers each frame it takes in 3 ms later (a `Wakeup` named ``echo``)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.due: list[int] = []
+
+    def step(self, t_ns, rx):
+        out = super().step(t_ns, rx)
+        self.due += [t_ns + 3 * MS for _ in rx]
+        while self.due and self.due[0] <= t_ns:
+            self.due.pop(0)
+        return out
+
+    def wakeup(self):
+        from dualarm_hil.component import Wakeup
+
+        return Wakeup("echo", self.due[0]) if self.due else None
+
+
+def test_a_declared_job_component_is_stepped_where_frames_arrived_or_its_wakeup_came():
+    clock, tb = manual_clock()
+    port = ScriptedPort(clock, [[]] * 6 + [[(5, 0x222)]])  # polled at the 6 ms release
+    echo = JobbedEcho("echo", MS, tb)
+    ex = RealtimeExecutor(port, clock)  # type: ignore[arg-type]
+    ex.add(echo)
+    ex.run(until_ns=12 * MS)
+    # jobs at 0, 4, 10; the frame at 6 ms; its echo 3 ms later, at 9 ms: every other release skipped
+    assert [c[0] for c in echo.calls] == [0, 4 * MS, 6 * MS, 9 * MS, 10 * MS]
+    assert [m.arbitration_id for m in echo.calls[2][1]] == [0x222]
+    assert ex.job_timing()["echo"]["echo"]["cycles"] == 1
 
 
 def test_declared_jobs_off_a_component_s_releases_are_refused():

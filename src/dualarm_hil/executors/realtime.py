@@ -13,10 +13,15 @@ process that fell behind runs the missed releases back to back until it has caug
 Same contract as the lockstep executor (`docs/executors.md`); unlike it, inputs are what had arrived by the
 wall-clock instant, so a run is not reproducible bit for bit.
 
-A component that declares its periodic jobs (``jobs()``, `dualarm_hil.component.Job`) still has every release
-run (its loop's lateness is measured at each one), and each job is timed on its own (`RealtimeExecutor.job_timing`,
-a `LoopTiming` per job over the releases that do it); `RealtimeExecutor.urgent` says whether a release does an
-urgent job (the priority a process needs for it).
+A component that declares its periodic jobs (``jobs()``, `dualarm_hil.component.Job`) is stepped, as in
+lockstep, only at the releases where a job of it is due, frames arrived for it, or the wake-up it scheduled
+itself (``wakeup()``, `dualarm_hil.component.Wakeup`) has come; its other releases would only return and are
+skipped. The executor still wakes at each of them and takes the frames in (a frame is taken in at the first
+release after its arrival, as in lockstep), so its loop's lateness is measured at every release all the same:
+the traces keep one entry per release (`traces`; a skipped one with duration 0), which the stall search needs
+(a process held shows at every release, not only at its jobs). Each job is timed on its own
+(`RealtimeExecutor.job_timing`, a `LoopTiming` per job over the releases that do it, a wake-up under its name);
+`RealtimeExecutor.urgent` says whether a release does an urgent job (the priority a process needs for it).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from typing import Any, Protocol
 
 import can
 
-from dualarm_hil.component import ComponentError, Job, declared_jobs, jobs_due
+from dualarm_hil.component import ComponentError, Job, Wakeup, declared_jobs, jobs_due, wakeup_method, woken
 from dualarm_hil.executors.clock import SYSTEM_TIME, RunClock, Timebase
 from dualarm_hil.executors.timing import LoopTiming
 
@@ -73,6 +78,9 @@ class _Slot:
     #: the component's declared jobs, and the timing of the releases that do each
     jobs: tuple[Job, ...] = ()
     job_timing: dict[str, LoopTiming] = field(default_factory=dict)
+    #: the component's ``wakeup`` method (with declared jobs only), and what it said after the last step
+    wakeup: Callable[[], Wakeup | None] | None = None
+    wake: Wakeup | None = None
     inbox: list[can.Message] = field(default_factory=list)
     k: int = 0
 
@@ -100,9 +108,12 @@ class RealtimeStats:
     """What one ``run`` did: the last release stepped, cycles, frames sent, and whether it was asked to stop."""
 
     t_ns: int
+    #: releases run through, the skipped ones included (``idle``: those of components with declared jobs at
+    #: which no job was due, no wake-up had come and nothing had arrived)
     cycles: int
     frames_sent: int
     stopped: bool
+    idle: int = 0
 
 
 class RealtimeExecutor:
@@ -155,8 +166,12 @@ class RealtimeExecutor:
         urgent = tuple(job for job in jobs if job.urgent)
         if urgent:
             self._urgent.append((offset_ns, urgent))
-        self._slots.append(_Slot(component, name, period, phase + offset_ns, offset_ns, priority, can_node,
-                                 LoopTiming(self.clock.wall_period_ns(period)), after_step, jobs, job_timing))
+        slot = _Slot(component, name, period, phase + offset_ns, offset_ns, priority, can_node,
+                     LoopTiming(self.clock.wall_period_ns(period)), after_step, jobs, job_timing,
+                     wakeup_method(component) if jobs else None)
+        if slot.wakeup is not None:
+            slot.wake = slot.wakeup()
+        self._slots.append(slot)
 
     @property
     def components(self) -> list[Any]:
@@ -185,7 +200,9 @@ class RealtimeExecutor:
 
     def traces(self) -> dict[str, dict[str, Any]]:
         """Per component, every cycle's lateness and step duration (wall ns, in release order) with the grid it was
-        released on: cycle k was released at bus time ``first_release_ns + k·period_ns`` (every release is run)."""
+        released on: cycle k was released at bus time ``first_release_ns + k·period_ns``. Every release has its
+        entry, the ones skipped for a component with declared jobs too (duration 0, lateness to the moment the
+        executor had taken the frames in and found nothing to do): how late the process was at each release."""
         return {s.name: {"lateness_ns": s.timing.lateness, "duration_ns": s.timing.durations,
                          "first_release_ns": s.first_ns, "period_ns": s.period_ns} for s in self._slots}
 
@@ -210,7 +227,7 @@ class RealtimeExecutor:
         timebase = clock.timebase
         heap = [(s.first_ns + s.k * s.period_ns, s.priority, i, s) for i, s in enumerate(self._slots)]
         heapq.heapify(heap)
-        cycles = 0
+        cycles = idle = 0
         stopped = False
         mono = timebase.monotonic_ns
         while heap:
@@ -240,10 +257,25 @@ class RealtimeExecutor:
             self.now_ns = release
             for entry in due:
                 slot = entry[3]
+                t_ns = release - slot.offset_ns
                 rx = slot.take(release) if slot.can_node else []
+                jobs: tuple[str, ...] = ()
+                if slot.jobs:
+                    jobs = tuple(job.name for job in jobs_due(slot.jobs, t_ns))
+                    wake = slot.wake
+                    if woken(wake, t_ns):
+                        assert wake is not None
+                        jobs += (wake.name,)
+                    elif not jobs and not rx:  # nothing arrived, no job due: the step would only return
+                        now = mono()
+                        slot.timing.record(target, now, now)
+                        idle += 1
+                        self._next(heap, entry, slot)
+                        cycles += 1
+                        continue
                 start = mono()
                 try:
-                    out = slot.component.step(release - slot.offset_ns, rx)
+                    out = slot.component.step(t_ns, rx)
                 except Exception as exc:
                     raise ComponentError(slot.name, release, f"step raised {type(exc).__name__}: {exc}") \
                         from exc
@@ -251,15 +283,24 @@ class RealtimeExecutor:
                     self._send(slot, release, out)
                 end = mono()
                 slot.timing.record(target, start, end)
-                if slot.jobs:
-                    for job in jobs_due(slot.jobs, release - slot.offset_ns):
-                        slot.job_timing[job.name].record(target, start, end)
+                for job in jobs:
+                    timing = slot.job_timing.get(job)
+                    if timing is None:  # a wake-up: judged against the component's own period
+                        timing = slot.job_timing[job] = LoopTiming(slot.timing.period_wall_ns)
+                    timing.record(target, start, end)
+                if slot.wakeup is not None:
+                    slot.wake = slot.wakeup()
                 if slot.after_step is not None:
-                    slot.after_step(release - slot.offset_ns, target, start, end)
-                slot.k += 1
+                    slot.after_step(t_ns, target, start, end)
+                self._next(heap, entry, slot)
                 cycles += 1
-                heapq.heappush(heap, (slot.first_ns + slot.k * slot.period_ns, slot.priority, entry[2], slot))
-        return RealtimeStats(self.now_ns, cycles, self.frames_sent, stopped)
+        return RealtimeStats(self.now_ns, cycles, self.frames_sent, stopped, idle)
+
+    @staticmethod
+    def _next(heap: list[Any], entry: tuple[Any, ...], slot: _Slot) -> None:
+        """Queue the slot's next release."""
+        slot.k += 1
+        heapq.heappush(heap, (slot.first_ns + slot.k * slot.period_ns, slot.priority, entry[2], slot))
 
     def _send(self, slot: _Slot, t_ns: int, out: Any) -> None:
         if not isinstance(out, list):
