@@ -49,8 +49,9 @@ def fingerprint(name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
             "summary_sha256": summary_digest(s)}
 
 
-#: Summary keys that measure the machine, not the run: left out of the summary's digest.
-WALL_CLOCK_KEYS = ("wall_time_s", "real_time_factor")
+#: Summary keys that measure the machine, not the run: left out of the summary's digest (``jobs`` holds the
+#: wall-clock durations of each declared job's steps).
+WALL_CLOCK_KEYS = ("wall_time_s", "real_time_factor", "jobs")
 
 
 def summary_digest(summary: dict[str, Any]) -> str:

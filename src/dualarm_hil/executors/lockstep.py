@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from time import perf_counter_ns
 from types import TracebackType
+from typing import Any
 
 import can
 import numpy as np
@@ -137,6 +138,10 @@ class LockstepExecutor:
         """Per component with declared jobs, per job: the steps that did it, their mean and longest wall-clock
         duration [µs] (a step doing two jobs counts for both)."""
         return {s.name: {job: t.summary() for job, t in s.times.items()} for s in self._slots.values() if s.jobs}
+
+    def job_stats(self) -> dict[str, dict[str, dict[str, Any]]]:
+        """Per component with declared jobs, per job: its entry in the summary's ``jobs`` (`timing.job_stats`)."""
+        return {s.name: {job: t.stats() for job, t in s.times.items()} for s in self._slots.values() if s.jobs}
 
     def add(
         self, component: Component, *, priority: int = 0, can_node: bool = True, receive_own: bool = False

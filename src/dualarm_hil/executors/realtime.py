@@ -187,6 +187,11 @@ class RealtimeExecutor:
         release doing two jobs counts for both; an overrun is the job's step ending after its next release)."""
         return {s.name: {job: t.summary() for job, t in s.job_timing.items()} for s in self._slots if s.jobs}
 
+    def job_stats(self) -> dict[str, dict[str, dict[str, Any]]]:
+        """Per component with declared jobs, per job: its entry in the summary's ``jobs`` (`timing.job_stats`,
+        with lateness)."""
+        return {s.name: {job: t.stats() for job, t in s.job_timing.items()} for s in self._slots if s.jobs}
+
     @property
     def has_urgent_jobs(self) -> bool:
         """True when a component declares an urgent job: only then do this process's releases differ in the

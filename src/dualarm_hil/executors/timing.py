@@ -61,6 +61,10 @@ class LoopTiming:
         """Cycles run so far."""
         return len(self.lateness)
 
+    def stats(self) -> dict[str, Any]:
+        """The entry in the summary's ``jobs`` of a job timed by this loop (`job_stats`, with lateness)."""
+        return job_stats(self.durations, self.lateness)
+
     def summary(self) -> dict[str, Any]:
         """Cycles, lateness p50/p99/max [µs], overruns and their share [%], the longest step [µs]."""
         values = sorted(self.lateness)
@@ -77,23 +81,44 @@ class LoopTiming:
         }
 
 
+def job_stats(durations_ns: list[int] | array, lateness_ns: list[int] | array | None = None) -> dict[str, Any]:
+    """One job's entry in the summary's ``jobs`` (`dualarm_hil.system.run_summary.job_summary`): how many steps
+    did it, their mean, p99 and longest duration [ms], and in real time the p99 and largest lateness [ms]."""
+    durations = sorted(durations_ns)
+    n = len(durations)
+    out: dict[str, Any] = {"count": n, "duration_ms": {
+        "mean": round(sum(durations) / n / 1e6, 4) if n else 0.0,
+        "p99": percentile(durations, 99) / 1e6, "max": (durations[-1] if n else 0) / 1e6}}
+    if lateness_ns is not None:
+        late = sorted(lateness_ns)
+        out["lateness_ms"] = {"p99": percentile(late, 99) / 1e6, "max": (late[-1] if late else 0) / 1e6}
+    return out
+
+
 class JobTimes:
     """Wall-clock durations of the steps that did one declared job (`dualarm_hil.component.Job`) of a component
     in lockstep, where virtual time has no lateness to measure: how many, their mean and the longest."""
 
-    __slots__ = ("steps", "total_ns", "max_ns")
+    __slots__ = ("steps", "total_ns", "max_ns", "durations")
 
     def __init__(self) -> None:
         self.steps = 0
         self.total_ns = 0
         self.max_ns = 0
+        #: each step's duration (ns), for the p99 of `stats`
+        self.durations = array("q")
 
     def record(self, duration_ns: int) -> None:
         """One step that did the job, lasting ``duration_ns`` (wall ns)."""
         self.steps += 1
         self.total_ns += duration_ns
+        self.durations.append(duration_ns)
         if duration_ns > self.max_ns:
             self.max_ns = duration_ns
+
+    def stats(self) -> dict[str, Any]:
+        """The job's entry in the summary's ``jobs`` (`job_stats`)."""
+        return job_stats(self.durations)
 
     def summary(self) -> dict[str, Any]:
         """Steps, mean and longest duration [µs]."""

@@ -286,6 +286,7 @@ class NodeProcess:
             rep["t_ns"] = executor.now_ns
             rep["frames_sent"] = executor.frames_sent
             rep["timing"] = executor.timing()
+            rep["jobs"] = executor.job_stats()
         if port is not None:
             rep["bus"] = {"sent": port.sent, "received": port.received, "echoes_dropped": port.echoes,
                           "foreign_own_ids": port.foreign_own_ids, "filtered": port.filtered,

@@ -1,5 +1,5 @@
 """The summary of a real-time run: `dualarm_hil.system.run_summary.build_summary` of its processes' reports,
-plus ``bus`` (the real bus) and ``timing``.
+plus ``bus`` (the real bus), ``timing`` and ``jobs`` (each node process's per-job timing).
 
 The lockstep run builds its summary with the same function from its components' reports, so the two share one
 schema and one set of rules. ``timing`` adds the real-time figures: per node loop lateness and overruns, the
@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from dualarm_hil.executors.timing import percentile
 from dualarm_hil.robot.params import Limits
-from dualarm_hil.system.run_summary import RunSummary, build_summary
+from dualarm_hil.system.run_summary import RunSummary, build_summary, job_summary
 from dualarm_hil.system.summary import true_pose_from_table
 
 Array = NDArray[np.float64]
@@ -119,4 +119,5 @@ def realtime_summary(cfg: Any, reports: dict[str, dict[str, Any]], table: Array,
                             true_pose_at_close=true_pose_from_table(table, captures, Limits()))
     summary["bus"] = bus
     summary["timing"] = timing
+    summary["jobs"] = job_summary(*(rep.get("jobs") or {} for rep in reports.values()))
     return summary

@@ -21,7 +21,7 @@ from dualarm_hil.system.assembly import System, build_system
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.recorder import Recorder
 from dualarm_hil.system.reports import node_reports
-from dualarm_hil.system.run_summary import SETTLE_NS, build_summary, write_run_folder
+from dualarm_hil.system.run_summary import SETTLE_NS, build_summary, job_summary, write_run_folder
 from dualarm_hil.system.summary import bus_summary, true_pose_at_close
 
 Array = NDArray[np.float64]
@@ -114,6 +114,7 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
                             lost=bus.get("lost", 0), status=status, error=error,
                             true_pose_at_close=true_pose_at_close(system.plant, system.robot.limits))
     summary["bus"] = bus
+    summary["jobs"] = job_summary(ex.job_stats())
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:
         result.files = write_run_folder(out_dir, summary, table, plots=plots)

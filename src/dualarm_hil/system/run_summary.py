@@ -26,7 +26,7 @@ SETTLE_NS = 20_000_000
 
 class RunSummary(TypedDict, total=False):
     """The summary's keys (docs/run-output.md has their meanings); ``bus`` and ``timing`` are added by the
-    executor's pipeline, ``capture_source`` and ``notes`` only where they apply."""
+    executor's pipeline as is ``jobs`` (`job_summary`), ``capture_source`` and ``notes`` only where they apply."""
 
     case: str
     status: str
@@ -56,6 +56,7 @@ class RunSummary(TypedDict, total=False):
     config: dict[str, Any]
     bus: dict[str, Any]
     timing: dict[str, Any]
+    jobs: dict[str, dict[str, dict[str, Any]]]
     capture_source: str
     notes: list[str]
 
@@ -137,6 +138,16 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         **safe_hold_summary(jcs),  # type: ignore[typeddict-item]
         "config": cfg.as_dict(),
     }
+
+
+def job_summary(*per_executor: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """``jobs``: per component and declared job, how many steps did it and their duration [ms] (mean, p99, max),
+    and in a real-time run their lateness [ms] (p99, max), from each executor's ``job_stats()`` (a real-time run
+    has one per node process); components and jobs sorted by name. Wall-clock figures: they measure the machine."""
+    merged: dict[str, dict[str, dict[str, Any]]] = {}
+    for stats in per_executor:
+        merged.update(stats)
+    return {name: dict(sorted(jobs.items())) for name, jobs in sorted(merged.items())}
 
 
 def _plain(obj: Any) -> Any:
