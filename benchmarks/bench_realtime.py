@@ -23,8 +23,8 @@ import time
 from pathlib import Path
 
 from dualarm_hil.cli.run_realtime import rt_priority_choice
+from dualarm_hil.realtime.diagnostics.probe import PROBE_PRIORITY
 from dualarm_hil.realtime.launcher import LAYOUTS, RealtimeOptions, run_realtime
-from dualarm_hil.realtime.probe import PROBE_PRIORITY
 from dualarm_hil.system.config import RunConfig
 
 

@@ -6,7 +6,7 @@
 Prints the wake-up lateness (p50, p99, p99.9, max) and the stalls over 1 ms and 5 ms with when they happened, and
 the hypervisor's steal time over the run. What a lone sleeper cannot meet, no layout of the HIL's processes can.
 With --spin-us it sleeps to U µs before each deadline and spins the rest (is the stall in waking up, or in running?).
-Its loop is the one of the probes `run --realtime --probe` pins on each CPU (dualarm_hil.realtime.probe).
+Its loop is the one of the probes `run --realtime --probe` pins on each CPU (dualarm_hil.realtime.diagnostics.probe).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from dualarm_hil.executors.timing import percentile
-from dualarm_hil.realtime.probe import prepare_loop, sleep_loop
+from dualarm_hil.realtime.diagnostics.probe import prepare_loop, sleep_loop
 
 
 def steal_s() -> float:

@@ -17,10 +17,10 @@ import pytest
 from interrupts import default_sigint
 
 from dualarm_hil.bus import load_database
+from dualarm_hil.realtime.diagnostics.stalls import load_traces, unexplained_missing
 from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
 from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
-from dualarm_hil.realtime.stalls import load_traces, unexplained_missing
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
 

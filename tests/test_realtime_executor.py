@@ -223,8 +223,8 @@ def test_loop_timing_percentiles_and_overruns():
 
 def test_planner_jobs_time_sync_and_commands_and_the_deadline_summary_counts_misses():
     from dualarm_hil.component import Job
+    from dualarm_hil.realtime.diagnostics.deadlines import planner_deadlines
     from dualarm_hil.realtime.roles import PlannerJobs
-    from dualarm_hil.realtime.summary import planner_deadlines
 
     jobs = PlannerJobs((Job("sync", 250_000_000, 0), Job("plan", 250_000_000, 40_000_000), Job("heartbeat", 10**9)))
     # cycle 0: SYNC 0.2 ms late; commands on the bus 3 ms after the planning release, the step itself 2.5 ms
@@ -242,7 +242,7 @@ def test_planner_jobs_time_sync_and_commands_and_the_deadline_summary_counts_mis
 
 
 def test_loop_targets_say_which_target_a_run_missed():
-    from dualarm_hil.realtime.summary import loop_targets
+    from dualarm_hil.realtime.diagnostics.deadlines import loop_targets
 
     jcs = {"loops": 12, "lateness_p99_us": 840.0, "overrun_pct": 0.155}
     assert loop_targets(jcs, {"cycles": 91, "missed": 0}) == {"jc_p99": True, "jc_overruns": False,

@@ -14,10 +14,10 @@ import pytest
 from rich.console import Console
 
 from dualarm_hil.cli.run_realtime import print_timing
+from dualarm_hil.realtime.diagnostics.probe import HOLD_NS, PERIOD_NS, host_holds_report, probe_path
+from dualarm_hil.realtime.diagnostics.stalls import load_traces
 from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
 from dualarm_hil.realtime.node_main import trace_path, write_traces
-from dualarm_hil.realtime.probe import HOLD_NS, PERIOD_NS, host_holds_report, probe_path
-from dualarm_hil.realtime.stalls import load_traces
 from dualarm_hil.system.config import RunConfig
 
 pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
@@ -28,8 +28,8 @@ EPOCH = 1_800_000_000_000_000_000
 
 def probe_cmd(trace, seconds):
     cpu = min(os.sched_getaffinity(0))  # a CPU this machine lets us use
-    return [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", str(cpu), "--seconds", str(seconds),
-            "--trace", str(trace)]
+    return [sys.executable, "-m", "dualarm_hil.realtime.diagnostics.probe", "--cpu", str(cpu),
+            "--seconds", str(seconds), "--trace", str(trace)]
 
 
 def test_a_probe_traces_every_cycle_of_its_loop(tmp_path):
@@ -133,7 +133,7 @@ def test_the_command_line_names_the_host_holds_and_puts_the_misses_on_the_host()
 
 
 def test_a_probe_that_fails_to_start_leaves_none_of_the_others_running(tmp_path, monkeypatch):
-    import dualarm_hil.realtime.probe as probe
+    import dualarm_hil.realtime.diagnostics.probe as probe
 
     started = []
 

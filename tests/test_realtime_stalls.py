@@ -7,8 +7,8 @@ from array import array
 import numpy as np
 import pytest
 
+from dualarm_hil.realtime.diagnostics.stalls import find_stalls, hold_windows, judge_outside, load_traces, stall_report
 from dualarm_hil.realtime.node_main import trace_path, write_traces
-from dualarm_hil.realtime.stalls import find_stalls, hold_windows, judge_outside, load_traces, stall_report
 
 MS = 1_000_000
 
@@ -105,7 +105,7 @@ def test_targets_judged_outside_given_windows_exclude_only_the_cycles_they_hit(t
 
 def test_a_missing_frame_is_explained_only_where_its_sender_answered_after_the_next_sync():
     """EEC_A (5 ms loop) answers each SYNC at its first release; cycle [0, 250 ms) lacks its frame."""
-    from dualarm_hil.realtime.stalls import Trace, unexplained_missing
+    from dualarm_hil.realtime.diagnostics.stalls import Trace, unexplained_missing
 
     def eec(late_ns: int) -> Trace:
         release = np.arange(0, 500_000_000, 5_000_000, dtype=np.int64)

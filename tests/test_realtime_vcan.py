@@ -96,7 +96,7 @@ def test_realtime_dual_capture_on_vcan0_matches_lockstep_and_candump_records_eve
     assert check.complete_cycles >= s["planner"]["cycles"] - 3
     # a cycle may lack a frame only where the host held its sender past the cycle's end (the run's own traces)
     from dualarm_hil.bus import load_database
-    from dualarm_hil.realtime.stalls import load_traces, unexplained_missing
+    from dualarm_hil.realtime.diagnostics.stalls import load_traces, unexplained_missing
 
     db = load_database()
     traces = load_traces(tmp_path / "run" / "nodes", TIME_SCALE)

@@ -95,6 +95,8 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
     """The per-node loop timing of a real-time run as a table."""
     from rich.table import Table
 
+    from dualarm_hil.realtime.diagnostics.hints import missed_targets, targets_hint
+
     timing = summary["timing"]
     bus = summary.get("bus", {})
     logs = ", ".join(bus.get("logs", []))
@@ -121,8 +123,6 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
                       f"left {cmd['p50']:.0f} µs (p50), {cmd['max']:.0f} µs (max) after the planning release"
                       + (f", the planning step itself {step['p50']:.0f} µs (p50)" if "p50" in step else ""))
     targets = timing.get("targets") or {}
-    labels = (("jc_p99", "JC lateness p99 ≤ 1 ms"), ("jc_overruns", "JC overruns ≤ 0.1 %"),
-              ("planner_deadlines", "no missed planner deadline"))
     stalls = timing.get("stalls") or {}
     if stalls.get("count"):
         first = stalls["windows"][0][0]
@@ -141,26 +141,9 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
                       markup=False)
     elif holds.get("error"):
         console.print(f"host holds: not measured ({holds['error']})", markup=False)
-    missed = [label for key, label in labels if targets.get(key) is False]
+    missed = missed_targets(timing)
     if missed:
-        sched = timing.get("scheduling") or {}
-        outside_ok = stalls.get("count") and all(v is not False for v in stalls["targets_outside_stalls"].values())
-        outside_holds_ok = holds.get("cpus") and all(
-            v is not False for v in holds["targets_outside_host_holds"].values())
-        if sched.get("policy") == "SCHED_OTHER":
-            hint = ("the loops ran under normal scheduling; the targets need SCHED_FIFO (the default where "
-                    "permitted: root or CAP_SYS_NICE)")
-        elif outside_holds_ok:
-            hint = "they hold outside the holds the probes saw: the misses are the host's, not the schedule's"
-        elif holds.get("cpus"):
-            hint = ("they are missed outside the probes' holds too: the schedule's own misses, or the CPUs coming "
-                    "back in slices shorter than a hold (a probe p99 well above its usual ~0.2 ms says so)")
-        elif outside_ok:
-            hint = "they hold outside the machine's stalls: the misses are the host's, not the schedule's"
-        else:
-            hint = ("single late cycles match the stalls one CPU of a busy or virtual machine has "
-                    "(benchmarks/bench_wakeup.py measures them; --probe tells them from the schedule's own "
-                    "misses)")
+        hint = targets_hint(timing)
         console.print(f"loop targets not held: {', '.join(missed)}; {hint} (docs/realtime.md).", markup=False)
     elif targets and all(v is not None for v in targets.values()):
         console.print("loop targets held: JC lateness p99 ≤ 1 ms, JC overruns ≤ 0.1 %, no missed planner deadline")

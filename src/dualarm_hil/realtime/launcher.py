@@ -34,19 +34,13 @@ from numpy.typing import NDArray
 from dualarm_hil.executors.clock import RunClock, check_time_scale
 from dualarm_hil.realtime.bus_logger import BusLogger
 from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_json
-from dualarm_hil.realtime.probe import host_holds_report, start_probes
+from dualarm_hil.realtime.diagnostics.deadlines import loop_targets, planner_deadlines, worst
+from dualarm_hil.realtime.diagnostics.probe import start_probes
+from dualarm_hil.realtime.diagnostics.reports import trace_reports
 from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag, resolve_rt_priority
 from dualarm_hil.realtime.roles import JC_OFFSET_NS, jc_configs_of
 from dualarm_hil.realtime.shm_wires import JOINTS
-from dualarm_hil.realtime.stalls import load_traces, stall_report
-from dualarm_hil.realtime.summary import (
-    loop_targets,
-    nodes_of,
-    planner_deadlines,
-    realtime_summary,
-    timing_of,
-    worst,
-)
+from dualarm_hil.realtime.summary import nodes_of, realtime_summary, timing_of
 from dualarm_hil.realtime.transport import (
     IN_PROCESS_INTERFACES,
     BusError,
@@ -78,35 +72,6 @@ RT_PRIORITY_BACKGROUND = 0
 #: udp_multicast every frame reaches every process (~10 µs each to receive and drop in Python), and a tick after
 #: the telemetry or command burst would otherwise start 100–300 µs late (docs/realtime.md).
 JC_PREPOLL_US = 300.0
-
-
-def _trace_reports(nodes_dir: Path, time_scale: float, planner: dict[str, Any] | None, system: Any, probed: bool,
-                   epoch: int | None, end_wall_ns: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """``timing.stalls`` and, for a probed run, ``timing.host_holds``, from one reading of the lateness traces (an
-    error there must not lose the summary)."""
-    not_started = {"error": "the run did not start"}
-    if system is None:
-        return {"count": None, **not_started}, not_started if probed else None
-    cfg = system.planner.config
-    try:
-        traces = load_traces(nodes_dir, time_scale)
-    except Exception as exc:  # a trace unreadable
-        why = {"error": f"{type(exc).__name__}: {exc}"}
-        return {"count": None, **why}, why if probed else None
-    try:
-        stalls = stall_report(traces, time_scale, planner, cfg.cycle_ns, cfg.compute_ns)
-    except Exception as exc:
-        stalls = {"count": None, "error": f"{type(exc).__name__}: {exc}"}
-    if not probed:
-        return stalls, None
-    if epoch is None:
-        return stalls, not_started
-    try:
-        holds = host_holds_report(nodes_dir, epoch, end_wall_ns, traces, planner, cfg.cycle_ns, cfg.compute_ns,
-                                  time_scale)
-    except Exception as exc:  # a probe trace unreadable
-        holds = {"error": f"{type(exc).__name__}: {exc}"}
-    return stalls, holds
 
 
 @dataclass
@@ -289,8 +254,8 @@ class RealtimeOptions:
     such as ``A1``, whose plant joint then follows that board's telemetry). ``rt_priority``: ``"auto"`` runs the
     loops SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
     scheduling, an int that base priority (refused with the reason if not permitted). ``probe`` pins a sleeper
-    above every loop on each CPU (`dualarm_hil.realtime.probe`; needs SCHED_FIFO) and judges the targets outside
-    its holds too (``timing.host_holds``).
+    above every loop on each CPU (`dualarm_hil.realtime.diagnostics.probe`; needs SCHED_FIFO) and judges the
+    targets outside its holds too (``timing.host_holds``).
     """
 
     bus: BusSpec | None = None
@@ -411,7 +376,7 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
     table = _table(reports, system.plant if system is not None else None)
     loops, planner = timing_of(reports), nodes_of(reports).get("PLANNER")
     jcs, deadlines = worst(loops, "JC_"), planner_deadlines(planner, time_scale)
-    stalls, host_holds = _trace_reports(out / "nodes", time_scale, planner, system, probe, epoch, ended_wall_ns)
+    stalls, host_holds = trace_reports(out / "nodes", time_scale, planner, system, probe, epoch, ended_wall_ns)
     timing = {"executor": "realtime", "time_scale": time_scale, "layout": layout, "run_id": run.run_id,
               "scheduling": {"policy": "SCHED_OTHER" if base_priority is None else "SCHED_FIFO",
                              "rt_priority": base_priority, "reason": scheduling},

@@ -134,7 +134,8 @@ def trace_path(results: str | Path) -> Path:
 
 def write_traces(path: Path, traces: dict[str, dict[str, Any]]) -> None:
     """Every loop's lateness trace as one ``.npz`` (``<component>.lateness_ns``, ``.duration_ns``,
-    ``.first_release_ns``, ``.period_ns``), written atomically; `dualarm_hil.realtime.stalls.load_traces` reads it."""
+    ``.first_release_ns``, ``.period_ns``), written atomically; `dualarm_hil.realtime.diagnostics.stalls.load_traces`
+    reads it."""
     import numpy as np
 
     arrays = {f"{name}.{key}": np.asarray(value, dtype=np.int64) for name, t in traces.items()

@@ -1,6 +1,6 @@
 """Probes of the host: a sleeper pinned on each CPU above every loop of a run, whose late wake-ups are the host's.
 
-``python -m dualarm_hil.realtime.probe --cpu N --priority P --trace FILE`` sleeps to absolute 1 ms deadlines
+``python -m dualarm_hil.realtime.diagnostics.probe --cpu N --priority P --trace FILE`` sleeps to absolute 1 ms deadlines
 pinned on CPU N at SCHED_FIFO P until SIGTERM/SIGINT (or ``--seconds``), and then writes every cycle's release
 (CLOCK_REALTIME ns) and lateness to FILE. At `PROBE_PRIORITY`, above every loop of a run and below only the
 kernel's migration threads, no process of the run can delay it: a cycle more than `HOLD_NS` late means the
@@ -22,8 +22,8 @@ import numpy as np
 
 from dualarm_hil.executors.realtime import sleep_until
 from dualarm_hil.executors.timing import percentile
+from dualarm_hil.realtime.diagnostics.stalls import Trace, hold_windows, judge_outside
 from dualarm_hil.realtime.process import StopFlag, die_with_parent, leave_real_time, tune_for_real_time
-from dualarm_hil.realtime.stalls import Trace, hold_windows, judge_outside
 
 #: The probes' SCHED_FIFO priority: above every loop of a run (base + 3), below the kernel's migration threads (99).
 PROBE_PRIORITY = 98
@@ -78,7 +78,7 @@ def start_probes(nodes_dir: Path, logs_dir: Path, seconds: float, env: dict[str,
         for cpu in sorted(os.sched_getaffinity(0)):
             with open(Path(logs_dir) / f"probe-cpu{cpu}.log", "wb") as log:
                 procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "dualarm_hil.realtime.probe", "--cpu", str(cpu), "--priority",
+                    [sys.executable, "-m", "dualarm_hil.realtime.diagnostics.probe", "--cpu", str(cpu), "--priority",
                      str(PROBE_PRIORITY), "--seconds", repr(seconds), "--trace", str(probe_path(nodes_dir, cpu))],
                     stdout=log, stderr=subprocess.STDOUT, env=env))
     except BaseException:
@@ -121,7 +121,8 @@ def host_holds_report(nodes_dir: Path, epoch_wall_ns: int, end_wall_ns: int, tra
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m dualarm_hil.realtime.probe", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m dualarm_hil.realtime.diagnostics.probe",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--cpu", type=int, required=True, help="the CPU to pin to")
     ap.add_argument("--priority", type=int, default=None, help="SCHED_FIFO priority (default: normal scheduling)")
     ap.add_argument("--seconds", type=float, default=3600.0, help="stop after this long at the latest [%(default)s]")

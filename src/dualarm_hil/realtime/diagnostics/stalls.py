@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.executors.timing import percentile
-from dualarm_hil.realtime.summary import loop_targets, missed_deadline
+from dualarm_hil.realtime.diagnostics.deadlines import loop_targets, missed_deadline
 
 Ints = NDArray[np.int64]
 #: A process counts as held when a release waited longer than this (wall ns) for its step.
