@@ -24,7 +24,7 @@ from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.fault_injection import bus_rules, wrap_nodes
 from dualarm_hil.system.recorder import Recorder
 from dualarm_hil.system.reports import node_reports
-from dualarm_hil.system.run_summary import FAULT_SETTLE_NS, SETTLE_NS, build_summary, write_run_folder
+from dualarm_hil.system.run_summary import FAULT_SETTLE_NS, SETTLE_NS, build_summary, job_summary, write_run_folder
 from dualarm_hil.system.summary import bus_summary, true_pose_at_close
 
 Array = NDArray[np.float64]
@@ -134,6 +134,7 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
                             bus_errors=modelled_bus_errors(channel) if isinstance(channel, BusModel)
                             else unmodelled_bus_errors(why="the ideal channel has no errors"))
     summary["bus"] = bus
+    summary["jobs"] = job_summary(ex.job_stats())
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:
         result.files = write_run_folder(out_dir, summary, table, plots=plots)
