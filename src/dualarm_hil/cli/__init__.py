@@ -15,6 +15,7 @@ SUBCOMMANDS: dict[str, str] = {
     "node": "node",
     "dashboard": "dashboard",
     "sweep": "sweep",
+    "faults": "faults",
 }
 
 

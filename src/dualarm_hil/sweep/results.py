@@ -17,15 +17,16 @@ from dualarm_hil.sweep.rows import COLUMNS
 class CsvRows:
     """sweep.csv, one row per finished run, flushed as each is written (an interrupted sweep keeps them)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, columns: Sequence[str] = COLUMNS) -> None:
         self.path = path
+        self.columns = tuple(columns)
         self._file: IO[str] = path.open("w", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=list(COLUMNS), extrasaction="ignore")
+        self._writer = csv.DictWriter(self._file, fieldnames=list(self.columns), extrasaction="ignore")
         self._writer.writeheader()
         self._file.flush()
 
     def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow({k: _cell(row.get(k)) for k in COLUMNS})
+        self._writer.writerow({k: _cell(row.get(k)) for k in self.columns})
         self._file.flush()
 
     def close(self) -> None:

@@ -1,0 +1,148 @@
+"""`dualarm-hil faults`: a fault campaign, every node × kind × onset (× seeds × cases), on a local process pool or
+a Dask cluster, with a progress bar, faults.csv, campaign.json, the outcome matrix as a plot and a table."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+HELP = "run a fault campaign (node × kind × onset) and tabulate, plot and save each run's outcome"
+
+
+def _names(text: str, allowed: tuple[str, ...] | list[str], what: str) -> tuple[str, ...]:
+    from dualarm_hil.cli import UserError
+
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    bad = [n for n in names if n not in allowed]
+    if not names or bad:
+        raise UserError(f"--{what}: {', '.join(bad) if bad else 'empty'} not among {', '.join(allowed)}")
+    return names
+
+
+def _onsets(text: str) -> tuple[float, ...]:
+    from dualarm_hil.cli import UserError
+    from dualarm_hil.system.fault_spec import MAX_TIME_S
+
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UserError(f"--onsets: expected comma-separated seconds, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and 0 <= v <= MAX_TIME_S for v in values):
+        raise UserError(f"--onsets: every onset must be a number of seconds in 0..{MAX_TIME_S:g}, got {text!r}")
+    return values
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    """Declare the options of `faults`."""
+    from dualarm_hil.system.fault_spec import KIND_HELP
+
+    p.add_argument("--case", choices=("dual", "balance", "both"), default="both",
+                   help="the paper's case, or both [%(default)s]")
+    p.add_argument("--nodes", default=None, metavar="LIST",
+                   help="comma-separated DBC nodes to fault [every node: PLANNER, JC_A1..JC_B6, CAM_A, CAM_B, GNC, "
+                        "RWC, EEC_A, EEC_B]")
+    p.add_argument("--kinds", default=None, metavar="LIST",
+                   help="comma-separated fault kinds [all: " + ", ".join(KIND_HELP) + "]; babble lasts 5 s, the "
+                        "others to the end of the run")
+    p.add_argument("--onsets", default="5,10,15", metavar="S,S,...", help="fault onsets in s [%(default)s]")
+    p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds 0..N-1 per cell [%(default)s]")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="fixed",
+                   help="a fixed setting of every run (repeatable), e.g. --set fault_reaction=degrade")
+    p.add_argument("--t-max", type=float, default=None, metavar="S", help="t_max_s of every run [60]")
+    p.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes [os.cpu_count()]")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on the Dask distributed cluster at ADDRESS (tcp://host:8786) instead of locally")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder [faults/<time>]")
+    p.add_argument("--no-plots", action="store_true", help="skip the matrix plot")
+
+
+def spec_from_args(args: argparse.Namespace):
+    """The CampaignSpec the options describe; a bad name or value is a one-line user error."""
+    from dualarm_hil.bus import load_database
+    from dualarm_hil.cli import UserError
+    from dualarm_hil.sweep.campaign import CampaignSpec
+    from dualarm_hil.sweep.grid import GridError, parse_assignment
+    from dualarm_hil.system.fault_spec import KINDS
+
+    nodes_all = [n.name for n in load_database().nodes]
+    nodes = _names(args.nodes, nodes_all, "nodes") if args.nodes else tuple(nodes_all)
+    kinds = _names(args.kinds, list(KINDS), "kinds") if args.kinds else KINDS
+    try:
+        fixed = dict(parse_assignment(a) for a in args.fixed)
+    except GridError as exc:
+        raise UserError(str(exc)) from None
+    if "faults" in fixed:
+        raise UserError("the campaign sets each run's fault itself: drop --set fault=...")
+    if args.t_max is not None:
+        if not (math.isfinite(args.t_max) and args.t_max > 0):
+            raise UserError(f"--t-max must be a number of seconds > 0, got {args.t_max}")
+        fixed["t_max_s"] = args.t_max
+    if not 1 <= args.seeds <= 10_000:
+        raise UserError(f"--seeds must be in 1..10000, got {args.seeds}")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise UserError(f"--workers must be in 1..1024, got {args.workers}")
+    if args.scheduler and args.workers is not None:
+        raise UserError("--workers is for the local pool; a Dask cluster has its own workers (drop one of them)")
+    cases = ("dual", "balance") if args.case == "both" else (args.case,)
+    return CampaignSpec(cases, nodes, kinds, _onsets(args.onsets), tuple(range(args.seeds)), fixed, args.workers,
+                        args.scheduler, not args.no_plots)
+
+
+def command_line(args: argparse.Namespace) -> list[str]:
+    """The campaign's options as a command that repeats it (recorded in campaign.json)."""
+    cmd = ["dualarm-hil", "faults", "--case", args.case, "--onsets", args.onsets, "--seeds", str(args.seeds)]
+    for flag, value in (("--nodes", args.nodes), ("--kinds", args.kinds), ("--t-max", args.t_max),
+                        ("--workers", args.workers), ("--scheduler", args.scheduler)):
+        if value is not None:
+            cmd += [flag, str(value)]
+    for a in args.fixed:
+        cmd += ["--set", a]
+    return cmd + (["--no-plots"] if args.no_plots else [])
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the campaign with a progress bar, then print the matrix."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.sweep.campaign import run_campaign, table
+
+    spec = spec_from_args(args)
+    out = args.out or Path("faults") / time.strftime("%Y%m%d-%H%M%S")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder")
+    err = Console(stderr=True)
+    counts: dict[str, int] = {}
+    with Progress(TextColumn("[bold]faults"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("runs {task.fields[tally]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=err, transient=True) as bar:
+        task = bar.add_task("faults", total=None, tally="")
+
+        def on_row(row: dict) -> None:
+            counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
+            bar.update(task, advance=1, tally=", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+
+        try:
+            outcome = run_campaign(spec, out, on_start=lambda n: bar.update(task, total=n), on_row=on_row,
+                                   command=command_line(args))
+        except RuntimeError as exc:  # no dask, or no scheduler at that address
+            raise UserError(str(exc)) from None
+        except OSError as exc:
+            raise UserError(f"{spec.scheduler or out}: {exc}") from None
+    console = report_console()
+    for t in table(outcome.rows, spec):
+        console.print(t)
+    state = "[yellow]interrupted[/yellow] after" if outcome.interrupted else "finished"
+    console.print(f"{state} {len(outcome.rows)}/{len(outcome.points)} runs in {outcome.wall_time_s:.1f} s; "
+                  f"results in {out}/ (faults.csv, campaign.json, runs/, fault_matrix.png)")
+    return 130 if outcome.interrupted else 0
