@@ -191,11 +191,19 @@ def test_attach_shows_a_live_bus_from_inside_another_program() -> None:
         rx.shutdown()
 
 
+def exit_code(argv: list[str]) -> int:
+    """main's exit status, returned or raised by argparse (a bad option is refused by its parser)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--replay", "/nonexistent/x.log"], "no such log file"),
     (["--replay", "{log}", "-i", "virtual"], "bus options --interface do not apply"),
-    (["--replay", "{log}", "--refresh-hz", "0"], "--refresh-hz must be 0.1..100"),
-    (["--replay", "{log}", "--stale-factor", "-1"], "stale factor must be > 0"),
+    (["--replay", "{log}", "--refresh-hz", "0"], "argument --refresh-hz: must be a finite number in [0.1, 100]"),
+    (["--replay", "{log}", "--stale-factor", "-1"], "argument --stale-factor: must be a finite number in (0, 1000]"),
     (["--replay", "{bad}"], "cannot read"),
     (["--replay", "{log}", "--dbc", "/nonexistent/x.dbc"], "cannot read the DBC"),
 ])
@@ -203,7 +211,7 @@ def test_bad_options_are_one_clear_error_line(args, message, log: Path, tmp_path
     bad = tmp_path / "frames.xyz"
     bad.write_text("nothing")
     args = [a.format(log=log, bad=bad) for a in args]
-    assert main(["dashboard", *args]) == 2
+    assert exit_code(["dashboard", *args]) == 2
     assert message in capsys.readouterr().err
 
 

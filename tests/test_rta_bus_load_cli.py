@@ -39,14 +39,22 @@ def test_table_output_names_the_columns(capsys, monkeypatch) -> None:
     assert "WCRT us" in text and "measured max us (1 s)" in text and "worst-case bus load" in text
 
 
+def exit_code(argv: list[str]) -> int:
+    """main's exit status, returned or raised by argparse (a bad option is refused by its parser)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
 @pytest.mark.parametrize(("args", "message"), [
-    (["--bitrate", "100000"], "--bitrate must be 125000..1000000"),
+    (["--bitrate", "100000"], "argument --bitrate: must be in 125000..1000000"),
     (["--bitrate", "300007"], "whole-nanosecond"),
-    (["--cycle-hz", "-1"], "planner cycle rate"),
+    (["--cycle-hz", "-1"], "argument --cycle-hz: must be a finite number in (0, 1000] Hz"),
     (["--dbc", "/nonexistent/x.dbc"], "cannot read the DBC"),
 ])
 def test_bad_options_are_one_clear_error_line(capsys, args, message) -> None:
-    assert main(["bus-load", "--simulate", "0", *args]) == 2
+    assert exit_code(["bus-load", "--simulate", "0", *args]) == 2
     assert message in capsys.readouterr().err
 
 

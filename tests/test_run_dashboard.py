@@ -46,5 +46,7 @@ def test_pace_holds_the_run_to_the_asked_speed(tmp_path):
 
 
 def test_pace_must_be_positive(capsys):
-    assert main(["run", "--pace", "0"]) == 2
-    assert "--pace must be > 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # refused by its parser, before any work
+        main(["run", "--pace", "0"])
+    assert exc.value.code == 2
+    assert "argument --pace: must be a finite number in (0, 1e6]" in capsys.readouterr().err

@@ -253,15 +253,23 @@ def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_p
 
 # --- the CLI ----------------------------------------------------------------------------------------------------
 
+def exit_code(argv: list[str]) -> int:
+    """main's exit status, returned or raised by argparse (a bad option is refused by its parser)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--param", "nope", "--values", "1"], "cannot sweep 'nope'"),
     (["--param", "loss", "--values", "a,b"], "loss: 'a' is not a number"),
-    (["--param", "loss", "--values", "0.1", "--seeds", "0"], "--seeds must be >= 1"),
+    (["--param", "loss", "--values", "0.1", "--seeds", "0"], "argument --seeds: must be in 1..10000"),
     (["--param", "loss", "--values", "0.1", "--set", "loss=0.2"], "both swept"),
     (["--param", "loss", "--values", "0.1", "--workers", "2", "--scheduler", "tcp://x:1"], "--workers is for"),
 ])
 def test_cli_errors_are_one_line(argv, message, capsys, tmp_path):
-    assert main(["sweep", "--out", str(tmp_path), *argv]) == 2
+    assert exit_code(["sweep", "--out", str(tmp_path), *argv]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
 

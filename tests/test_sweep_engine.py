@@ -130,9 +130,12 @@ def test_run_local_refuses_fewer_than_one_worker_before_starting_a_pool(
 def test_cli_sweep_refuses_fewer_than_one_worker_in_one_line(
         workers: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sweep"
-    assert main(["sweep", "--param", "loss", "--values", "0", "--workers", workers, "--out", str(out)]) == 2
+    with pytest.raises(SystemExit) as exc:  # refused by its parser
+        main(["sweep", "--param", "loss", "--values", "0", "--workers", workers, "--out", str(out)])
+    assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err == f"dualarm-hil sweep: error: --workers must be >= 1, got {workers}\n"
+    assert err == (f"dualarm-hil sweep: error: argument --workers: must be in 1..1024, got '{workers}' "
+                   "(see dualarm-hil sweep --help)\n")
     assert not out.exists()  # refused before anything ran or was written
 
 

@@ -19,10 +19,12 @@ SUBCOMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Build the top-level parser, letting each subcommand module declare its own options."""
+    """Build the top-level parser, letting each subcommand module declare its own options (a usage error is one
+    line: `dualarm_hil.cli.arguments.OneLineParser`)."""
     from dualarm_hil import __version__
+    from dualarm_hil.cli.arguments import OneLineParser
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="dualarm-hil",
         description="CAN-bus HIL emulator of a dual-arm free-floating space robot capturing a moving target.",
     )

@@ -7,39 +7,48 @@ import argparse
 import json
 from pathlib import Path
 
+from dualarm_hil.cli.arguments import MAX_T_MAX_S, integer, number, seed
+
+#: The largest --jitter-us and --sync-tick-us: a second.
+MAX_US = 1e6
+
 HELP = "print the bus schedule: each frame's bit time, the bus load, worst-case and measured response times"
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `bus-load`."""
-    p.add_argument("--bitrate", type=int, default=None,
+    from dualarm_hil.system.config import MAX_BITRATE, MIN_BITRATE
+
+    p.add_argument("--bitrate", type=integer(MIN_BITRATE, MAX_BITRATE, unit="bit/s"), default=None, metavar="N",
                    help="bus bitrate in bit/s, 125000..1000000 (default: the DBC's Baudrate attribute)")
-    p.add_argument("--cycle-hz", type=float, default=None,
-                   help="planner cycle rate in Hz (default: the DBC's SYNC cycle time, 4 Hz)")
+    p.add_argument("--cycle-hz", type=number(0.0, 1_000.0, low_open=True, unit="Hz"), default=None, metavar="HZ",
+                   help="planner cycle rate in Hz, (0, 1000] (default: the DBC's SYNC cycle time, 4 Hz)")
     p.add_argument("--dbc", type=Path, default=None, help="DBC file (default: dbc/dualarm.dbc)")
     p.add_argument("--stream", action="store_true",
                    help="send frames that have GenMsgCycleTimeFast (JC telemetry) at that rate")
-    p.add_argument("--jitter-us", type=float, default=0.0,
-                   help="queuing jitter on every frame [us]: in the analysis and injected in the simulation")
-    p.add_argument("--sync-tick-us", type=float, default=5000.0,
-                   help="how often a node looks for the SYNC before sending its OnSync frames [us] (JC loop)")
-    p.add_argument("--simulate", type=float, default=10.0, metavar="SECONDS",
-                   help="simulated seconds of a lockstep run to measure response times (0: analysis only)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated run (payloads, jitter)")
+    p.add_argument("--jitter-us", type=number(0.0, MAX_US, unit="µs"), default=0.0, metavar="US",
+                   help="queuing jitter on every frame [us], [0, 1e6]: in the analysis and injected in the "
+                        "simulation")
+    p.add_argument("--sync-tick-us", type=number(0.0, MAX_US, low_open=True, unit="µs"), default=5000.0,
+                   metavar="US",
+                   help="how often a node looks for the SYNC before sending its OnSync frames [us] (JC loop), "
+                        "(0, 1e6]")
+    p.add_argument("--simulate", type=number(0.0, MAX_T_MAX_S, unit="s"), default=10.0, metavar="SECONDS",
+                   help="simulated seconds of a lockstep run to measure response times, [0, 86400] (0: analysis "
+                        "only)")
+    p.add_argument("--seed", type=seed, default=0, metavar="N",
+                   help="seed of the simulated run (payloads, jitter), 0..2**32-1")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build the schedule from the DBC, analyse it, optionally simulate it, and print the table."""
     from dualarm_hil.bus.bitlen import bit_time_ns, worst_case_bits
-    from dualarm_hil.bus.dbc import load_database
     from dualarm_hil.bus.schedule import ON_SYNC, schedule_from_database
     from dualarm_hil.cli import UserError
+    from dualarm_hil.cli.inputs import read_dbc
 
-    try:
-        db = load_database(args.dbc)
-    except (FileNotFoundError, OSError) as exc:
-        raise UserError(f"cannot read the DBC: {exc}") from exc
+    db = read_dbc(args.dbc)
     bitrate = args.bitrate
     if bitrate is None:
         attr = db.dbc.attributes.get("Baudrate") if db.dbc is not None else None
@@ -51,8 +60,6 @@ def run(args: argparse.Namespace) -> int:
         schedule = schedule_from_database(db, cycle_hz=args.cycle_hz, stream=args.stream)
     except ValueError as exc:
         raise UserError(str(exc)) from exc
-    if args.jitter_us < 0 or args.sync_tick_us <= 0 or args.simulate < 0:
-        raise UserError("--jitter-us must be >= 0, --sync-tick-us > 0 and --simulate >= 0")
     jitter_ns, tick_ns = int(round(args.jitter_us * 1e3)), int(round(args.sync_tick_us * 1e3))
     results = {r.frame.name: r for r in schedule.analyse(bitrate, jitter_ns=jitter_ns, sync_tick_ns=tick_ns)}
     measured, sim_load = {}, None

@@ -7,8 +7,12 @@ a real JC board for joint A1, ``dualarm-hil node joints --joints A2,A3`` for emu
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from dualarm_hil.cli import UserError
+from dualarm_hil.cli.arguments import integer, number, retype
+from dualarm_hil.cli.dashboard import BITRATE
+from dualarm_hil.cli.run_realtime import MAX_TIME_SCALE
 
 HELP = "run nodes of the real-time HIL (plant, planner, sensors, joints) in this process on a python-can bus"
 
@@ -28,6 +32,30 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="joints role: jc_config.json (each JC's firmware configuration) instead of deriving it "
                         "from --config through the model")
     add_node_arguments(p)
+    _validate_numbers(p)
+
+
+#: The ranges of the numeric options `dualarm_hil.realtime.node_main` declares (its --duration is the run's
+#: t_max + 5 s when the launcher starts the node).
+NODE_RANGES: dict[str, Callable[[str], object]] = {
+    "--shm-timeout": number(0.0, 3_600.0, low_open=True, unit="s"),
+    "--time-scale": number(1.0, MAX_TIME_SCALE),
+    "--epoch-ns": integer(0, 2**63 - 1, unit="ns"),
+    "--duration": number(0.0, 1e6, low_open=True, unit="s"),
+    "--rt-priority": integer(1, 99),
+    "--rt-priority-background": integer(1, 99),
+    "--prepoll-us": number(0.0, 1e6, unit="µs"),
+    "--jc-offset-us": number(0.0, 1e6, unit="µs"),
+    "--bitrate": BITRATE,
+    "--data-bitrate": BITRATE,
+}
+
+
+def _validate_numbers(p: argparse.ArgumentParser) -> None:
+    """Give node_main's plain ``float``/``int`` options the range checks of every other subcommand."""
+    for option, parse in NODE_RANGES.items():
+        if option in p._option_string_actions:  # noqa: SLF001 - --data-bitrate only on a newer python-can
+            retype(p, option, parse)
 
 
 def run(args: argparse.Namespace) -> int:

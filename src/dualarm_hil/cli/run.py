@@ -4,56 +4,89 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from dualarm_hil.cli import UserError, report_console
+from dualarm_hil.cli.arguments import fmt, integer, make_out_dir, number, output_dir, probability, seed, t_max
 from dualarm_hil.cli.summary_table import EXIT_STATUS_HELP, exit_status, print_summary
 
 HELP = "run a capture (case dual: Sect. 4.2, case balance: Sect. 4.3) and write a run folder"
 
 
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}") from None
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers, got {text!r}")
-    return values  # type: ignore[return-value]
+#: The ranges of the options (docs/sweep.md); RunConfig checks what depends on several of them (compute_ms
+#: shorter than the cycle, a whole-millisecond cycle, a whole-nanosecond bit time).
+MAX_LATENCY_MS = 60_000.0
+MAX_US = 1e6
+MAX_GAIN = 1_000.0
+MAX_CYCLE_HZ = 1_000.0
+MAX_SPEED_M_S = 10.0
+MAX_OMEGA_DEG_S = 360.0
+MAX_PACE = 1e6
+
+gain = number(0.0, MAX_GAIN, low_open=True, unit="1/s")
+latency_ms = number(0.0, MAX_LATENCY_MS, unit="ms")
+microseconds = number(0.0, MAX_US, unit="µs")
+
+
+def _triple(limit: float, unit: str) -> Callable[[str], tuple[float, float, float]]:
+    """Three comma-separated finite numbers, each within ±``limit``."""
+    component = number(-limit, limit, unit=unit)
+
+    def parse(text: str) -> tuple[float, float, float]:
+        parts = text.split(",")
+        try:
+            if len(parts) != 3:
+                raise argparse.ArgumentTypeError
+            x, y, z = (component(v) for v in parts)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"expected three comma-separated finite numbers, each in "
+                                             f"[{-limit:g}, {limit:g}] {unit}, got {text!r}") from None
+        return x, y, z
+
+    return parse
 
 
 def _bitrate(text: str) -> int:
-    """A bitrate in bit/s: ``500000``, ``500k`` or ``1M``."""
+    """A bitrate in bit/s, 125k..1M: ``500000``, ``500k`` or ``1M``."""
+    from dualarm_hil.system.config import MAX_BITRATE, MIN_BITRATE
+
     t = text.strip().lower()
     scale = {"k": 1_000, "m": 1_000_000}.get(t[-1:], 1)
     try:
         value = float(t[:-1] if scale > 1 else t) * scale
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a bitrate such as 500000, 500k or 1M, got {text!r}") from None
+    if not (math.isfinite(value) and MIN_BITRATE <= value <= MAX_BITRATE):
+        raise argparse.ArgumentTypeError(f"must be a bitrate in {MIN_BITRATE}..{MAX_BITRATE} bit/s "
+                                         f"(125k..1M), got {text!r}")
     if value != int(value):
         raise argparse.ArgumentTypeError(f"a bitrate is a whole number of bit/s, got {text!r}")
     return int(value)
 
 
 def _jitter(text: str) -> tuple[str | None, float]:
-    """``US`` (every node) or ``NODE=US`` (one node)."""
+    """``US`` (every node) or ``NODE=US`` (one node), US in [0, 1e6] µs."""
     node, _, us = text.rpartition("=")
     try:
-        value = float(us)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected US or NODE=US (microseconds), got {text!r}") from None
+        value = microseconds(us)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected US or NODE=US, US a number of microseconds in "
+                                         f"[0, {fmt(MAX_US)}], got {text!r}") from None
+    if "=" in text and not node:
+        raise argparse.ArgumentTypeError(f"expected US or NODE=US, got {text!r} (no node before '=')")
     return (node or None) if "=" in text else None, value
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `run`."""
-    from dualarm_hil.system.config import RunConfig
+    from dualarm_hil.system.config import COUNTER_TOLERANCE_RANGE, MAX_DRIFT_PPM, RunConfig
 
     d = RunConfig()
     p.epilog = EXIT_STATUS_HELP
@@ -61,21 +94,23 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--case", choices=("dual", "balance"), default=d.case,
                    help="dual: both arms capture, base free-floating (Sect. 4.2); balance: arm-a captures, arm-b "
                         "and the wheels keep the base still (Sect. 4.3) [%(default)s]")
-    g.add_argument("--seed", type=int, default=d.seed, help="seed of every random stream (sensor noise) [%(default)s]")
-    g.add_argument("--t-max", type=float, default=d.t_max_s, metavar="S",
-                   help="give up after S simulated seconds (step 9's t_max) [%(default)s]")
-    g.add_argument("--target-velocity", type=_triple, default=d.target_velocity, metavar="VX,VY,VZ",
-                   help="target CM velocity in m/s (Eq. 86, missing from the paper) [%(default)s]")
-    g.add_argument("--target-omega", type=_triple, default=d.target_angular_velocity_deg, metavar="WX,WY,WZ",
-                   help="target angular velocity in deg/s [%(default)s]")
+    g.add_argument("--seed", type=seed, default=d.seed, metavar="N",
+                   help="seed of every random stream (sensor noise), 0..2**32-1 [%(default)s]")
+    g.add_argument("--t-max", type=t_max, default=d.t_max_s, metavar="S",
+                   help="give up after S simulated seconds (step 9's t_max), (0, 86400] [%(default)s]")
+    g.add_argument("--target-velocity", type=_triple(MAX_SPEED_M_S, "m/s"), default=d.target_velocity,
+                   metavar="VX,VY,VZ",
+                   help="target CM velocity in m/s, each within ±10 (Eq. 86, missing from the paper) [%(default)s]")
+    g.add_argument("--target-omega", type=_triple(MAX_OMEGA_DEG_S, "deg/s"), default=d.target_angular_velocity_deg,
+                   metavar="WX,WY,WZ", help="target angular velocity in deg/s, each within ±360 [%(default)s]")
     g.add_argument("--balance-arm", choices=("half-turn", "mirrored"), default=d.balance_arm,
                    help="case balance: arm-b as the same arm turned by R_y(180°), or its mirror image "
                         "(docs/robot-model.md) [%(default)s]")
     g = p.add_argument_group("planner")
-    g.add_argument("--k-position", type=float, default=d.k_position, metavar="K",
-                   help="Eq. (57) position gain, 1/s [%(default)s]")
-    g.add_argument("--k-orientation", type=float, default=d.k_orientation, metavar="K",
-                   help="Eq. (57) orientation gain, 1/s [%(default)s]")
+    g.add_argument("--k-position", type=gain, default=d.k_position, metavar="K",
+                   help="Eq. (57) position gain, (0, 1000] 1/s [%(default)s]")
+    g.add_argument("--k-orientation", type=gain, default=d.k_orientation, metavar="K",
+                   help="Eq. (57) orientation gain, (0, 1000] 1/s [%(default)s]")
     g.add_argument("--method", choices=("decomposed", "gjm"), default=d.method,
                    help="joint rates by the decomposed Eqs. (62)–(69) or the full GJM of Eq. (35) [%(default)s]")
     g.add_argument("--balance-law", choices=("eq77", "eq78"), default=d.balance_law,
@@ -84,12 +119,15 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="case dual: close both grippers in the first cycle both arms are in their boxes, or each "
                         "as soon as it is [%(default)s]")
     g = p.add_argument_group("schedule and latency")
-    g.add_argument("--cycle-hz", type=float, default=d.cycle_hz, help="planner cycle rate [%(default)s]")
-    g.add_argument("--compute-ms", type=float, default=d.compute_ms,
-                   help="planner compute time: commands leave this long after SYNC [%(default)s]")
-    g.add_argument("--camera-latency-ms", type=float, default=d.camera_latency_ms,
-                   help="hand-eye camera processing latency [%(default)s]")
-    g.add_argument("--gnc-latency-ms", type=float, default=d.gnc_latency_ms, help="GNC latency [%(default)s]")
+    g.add_argument("--cycle-hz", type=number(0.0, MAX_CYCLE_HZ, low_open=True, unit="Hz"), default=d.cycle_hz,
+                   metavar="HZ", help="planner cycle rate, (0, 1000] Hz, a period of whole ms [%(default)s]")
+    g.add_argument("--compute-ms", type=latency_ms, default=d.compute_ms, metavar="MS",
+                   help="planner compute time: commands leave this long after SYNC; whole ms, shorter than the "
+                        "cycle [%(default)s]")
+    g.add_argument("--camera-latency-ms", type=latency_ms, default=d.camera_latency_ms, metavar="MS",
+                   help="hand-eye camera processing latency, [0, 60000] ms [%(default)s]")
+    g.add_argument("--gnc-latency-ms", type=latency_ms, default=d.gnc_latency_ms, metavar="MS",
+                   help="GNC latency, [0, 60000] ms [%(default)s]")
     g.add_argument("--activation", choices=("on_receipt", "next_sync"), default=d.activation,
                    help="when a JC starts the spline to a new setpoint [%(default)s]")
     g.add_argument("--compensate-latency", action="store_true",
@@ -105,31 +143,41 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--worst-case-stuffing", action="store_true",
                    help="every frame as long as the worst stuffing allows (what the WCRT analysis assumes)")
     g.add_argument("--jitter-us", type=_jitter, action="append", default=None, metavar="[NODE=]US",
-                   help="uniform random delay in [0, US] between a node's send and its transmit queue, seeded from "
-                        "--seed: on every node, or NODE=US for one node (repeatable; adds to the all-node value)")
-    g.add_argument("--loss", type=float, default=d.loss, metavar="P",
-                   help="probability that a frame (any node's) is lost before its transmit queue [%(default)s]")
-    g.add_argument("--channel-latency-us", type=float, default=d.channel_latency_us, metavar="US",
-                   help="fixed delay on every frame (both channels) [%(default)s]")
-    g.add_argument("--jc-drift-ppm", type=float, default=d.jc_drift_ppm, metavar="PPM",
-                   help="crystal error of every JC (its 5 ms tick is 5 ms·(1 + PPM·1e-6) of bus time) [%(default)s]")
-    g.add_argument("--jc-drift-spread-ppm", type=float, default=d.jc_drift_spread_ppm, metavar="PPM",
+                   help="uniform random delay in [0, US] between a node's send and its transmit queue, US in "
+                        "[0, 1e6], seeded from --seed: on every node, or NODE=US for one node (repeatable; adds "
+                        "to the all-node value)")
+    g.add_argument("--loss", type=probability, default=d.loss, metavar="P",
+                   help="probability in [0, 1] that a frame (any node's) is lost before its transmit queue "
+                        "[%(default)s]")
+    g.add_argument("--channel-latency-us", type=microseconds, default=d.channel_latency_us, metavar="US",
+                   help="fixed delay on every frame (both channels), [0, 1e6] µs [%(default)s]")
+    g.add_argument("--jc-drift-ppm", type=number(-MAX_DRIFT_PPM, MAX_DRIFT_PPM, low_open=True, high_open=True,
+                                                 unit="ppm"), default=d.jc_drift_ppm, metavar="PPM",
+                   help="crystal error of every JC (its 5 ms tick is 5 ms·(1 + PPM·1e-6) of bus time); "
+                        "|PPM| + the spread below 1e5 [%(default)s]")
+    g.add_argument("--jc-drift-spread-ppm", type=number(0.0, MAX_DRIFT_PPM, high_open=True, unit="ppm"),
+                   default=d.jc_drift_spread_ppm, metavar="PPM",
                    help="plus a seeded uniform draw in ±PPM per JC [%(default)s]")
-    g.add_argument("--counter-tolerance", type=int, default=d.counter_tolerance, metavar="N",
-                   help="largest alive-counter advance a command receiver accepts (1: none may be lost; "
+    g.add_argument("--counter-tolerance", type=integer(*COUNTER_TOLERANCE_RANGE), default=d.counter_tolerance,
+                   metavar="N",
+                   help="largest alive-counter advance a command receiver accepts, 1..14 (1: none may be lost; "
                         "N: N-1 consecutive losses pass) [%(default)s]")
-    g.add_argument("--jc-watchdog-periods", type=float, default=d.jc_watchdog_periods, metavar="K",
-                   help="a JC without an accepted command for K planner periods latches SAFE_HOLD [%(default)s]")
+    g.add_argument("--jc-watchdog-periods", type=number(0.0, MAX_GAIN, low_open=True),
+                   default=d.jc_watchdog_periods, metavar="K",
+                   help="a JC without an accepted command for K planner periods latches SAFE_HOLD, (0, 1000] "
+                        "[%(default)s]")
     g.add_argument("--no-recover-safe-hold", dest="recover_safe_hold", action="store_false",
                    help="the planner does not RESET a JC that reports SAFE_HOLD (it stays stopped)")
     g = p.add_argument_group("output")
-    g.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="run folder (default: runs/<case>-seed<N>-<time>)")
+    g.add_argument("--out", type=output_dir, default=None, metavar="DIR",
+                   help="run folder, a folder or a new path under a writable folder (default: "
+                        "runs/<case>-seed<N>-<time>)")
     g.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     g.add_argument("--dashboard", action="store_true",
                    help="show the live joint-state dashboard of the bus while the run goes (docs/dashboard.md)")
-    g.add_argument("--pace", type=float, default=None, metavar="X",
-                   help="hold the lockstep run to X times real time (e.g. 1 to watch it with --dashboard)")
+    g.add_argument("--pace", type=number(0.0, MAX_PACE, low_open=True), default=None, metavar="X",
+                   help="hold the lockstep run to X times real time, (0, 1e6] (e.g. 1 to watch it with "
+                        "--dashboard)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     from dualarm_hil.cli.run_realtime import add_realtime_arguments
 
@@ -210,9 +258,7 @@ def run(args: argparse.Namespace) -> int:
         from dualarm_hil.cli.run_realtime import run_realtime_command
 
         return run_realtime_command(args, cfg)
-    out = args.out or Path("runs") / f"{cfg.case}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if args.pace is not None and not args.pace > 0:
-        raise UserError(f"--pace must be > 0, got {args.pace}")
+    out = make_out_dir(args.out or Path("runs") / f"{cfg.case}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
     err = Console(stderr=True)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed:.1f}/{task.total:.0f} simulated s"), TimeElapsedColumn())

@@ -16,7 +16,11 @@ from typing import Any
 
 import can
 
+from dualarm_hil.cli.arguments import integer, number
 from dualarm_hil.realtime.transport import BusError
+
+#: The largest --time-scale: a 60 s capture then takes 17 hours of wall time.
+MAX_TIME_SCALE = 1_000.0
 
 #: RunConfig knobs of the lockstep bus model, which a real bus does not have.
 MODEL_ONLY = ("bus", "queue_policy", "worst_case_stuffing", "jitter_us", "node_jitter_us", "loss",
@@ -39,10 +43,17 @@ def rt_priority_choice(text: str) -> int | str | None:
         return "auto"
     if low in ("off", "none"):
         return None
+    from dualarm_hil.realtime.launcher import RT_PRIORITY_OFFSETS
+    from dualarm_hil.realtime.process import RT_PRIORITY_MAX, RT_PRIORITY_MIN
+
+    top = RT_PRIORITY_MAX - max(RT_PRIORITY_OFFSETS.values())  # its processes run up to 3 above it
     try:
-        return int(low)
+        value = int(low)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected auto, off or a priority 1..96, got {text!r}") from None
+        value = None
+    if value is None or not RT_PRIORITY_MIN <= value <= top:
+        raise argparse.ArgumentTypeError(f"expected auto, off or a priority {RT_PRIORITY_MIN}..{top}, got {text!r}")
+    return value
 
 
 def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,8 +68,8 @@ def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bus-kwargs", type=_bus_kwarg, nargs="+", default=None, metavar="NAME=VALUE",
                    help="more python-can bus arguments, e.g. port=43113 for udp_multicast")
     g.add_argument("--can-config", default=None, metavar="FILE", help="python-can configuration file")
-    g.add_argument("--time-scale", type=float, default=1.0, metavar="F",
-                   help="slow every clock by F >= 1, for machines that cannot keep real time [%(default)s]")
+    g.add_argument("--time-scale", type=number(1.0, MAX_TIME_SCALE), default=1.0, metavar="F",
+                   help="slow every clock by F in [1, 1000], for machines that cannot keep real time [%(default)s]")
     g.add_argument("--layout", choices=("per-node", "grouped", "compact"), default="per-node",
                    help="per-node: 15 node processes; grouped: the 12 JCs in one firmware process; compact: also "
                         "planner and sensors in one process (the plant stays alone) [%(default)s]")
@@ -74,7 +85,8 @@ def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
                    help="nodes real hardware provides on the bus (planner, sensors, joints such as A1): not "
                         "started; a joint's plant joint then follows its board's JC_TLM (docs/real-hardware.md)")
     if "--bitrate" not in p._option_string_actions:  # run declares it for the bus model; a real bus uses it too
-        g.add_argument("--bitrate", type=int, default=None, help="bus bitrate in bit/s")
+        g.add_argument("--bitrate", type=integer(1, 10_000_000), default=None, metavar="N",
+                       help="bus bitrate in bit/s")
 
 
 def _external(text: str | None) -> tuple[str, ...]:
@@ -172,6 +184,7 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.cli.arguments import make_out_dir
     from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
     from dualarm_hil.system.config import RunConfig
 
@@ -180,7 +193,8 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     err = Console(stderr=True)
     if ignored:
         err.print(f"note: {', '.join(ignored)} are lockstep bus-model knobs; a real bus has its own timing")
-    out = args.out or Path("runs") / f"realtime-{cfg.case}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = make_out_dir(args.out or Path("runs") / f"realtime-{cfg.case}-seed{cfg.seed}-"
+                                               f"{time.strftime('%Y%m%d-%H%M%S')}")
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed:.1f}/{task.total:.0f} bus s"), TimeElapsedColumn())
     dash = None

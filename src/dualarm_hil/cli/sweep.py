@@ -7,6 +7,12 @@ import argparse
 import time
 from pathlib import Path
 
+from dualarm_hil.cli.arguments import integer, output_dir, seed, t_max
+
+#: The most seeds per value (the grid's own limit is 10000 points) and local workers.
+MAX_SEEDS = 10_000
+MAX_WORKERS = 1_024
+
 HELP = "run capture runs over a grid of one parameter (× seeds × cases) and tabulate, plot and save the results"
 
 
@@ -19,25 +25,29 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                         "jc_drift_ppm, activation); a wrong name lists the valid ones")
     p.add_argument("--values", required=True, metavar="LIST|START:STOP:STEP",
                    help="comma-separated values (numbers may end in k or M), or an inclusive numeric range")
-    p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds 0..N-1 per value [%(default)s]")
-    p.add_argument("--first-seed", type=int, default=0, metavar="S", help="start the seeds at S [%(default)s]")
+    p.add_argument("--seeds", type=integer(1, MAX_SEEDS), default=1, metavar="N",
+                   help="seeds 0..N-1 per value, N in 1..10000 [%(default)s]")
+    p.add_argument("--first-seed", type=seed, default=0, metavar="S",
+                   help="start the seeds at S, 0..2**32-1 [%(default)s]")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="fixed",
                    help="a fixed setting of every run (repeatable), e.g. --set compensate_latency=true")
-    p.add_argument("--t-max", type=float, default=None, metavar="S",
-                   help="t_max_s of every run (the same as --set t_max_s=S) [RunConfig's 60 s]")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes [os.cpu_count()]")
+    p.add_argument("--t-max", type=t_max, default=None, metavar="S",
+                   help="t_max_s of every run, (0, 86400] (the same as --set t_max_s=S) [RunConfig's 60 s]")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None, metavar="N",
+                   help="local worker processes, 1..1024 [os.cpu_count()]")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on the Dask distributed cluster at ADDRESS (tcp://host:8786) instead of locally; "
                         "needs pip install 'dualarm-hil[dask]' here and dualarm-hil on the workers")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="output folder (default: sweeps/<param>-<time>)")
+    p.add_argument("--out", type=output_dir, default=None, metavar="DIR",
+                   help="output folder, a folder or a new path under a writable folder (default: "
+                        "sweeps/<param>-<time>)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
 def spec_from_args(args: argparse.Namespace):
     """The SweepSpec the options describe; a bad name or value is a one-line user error."""
     from dualarm_hil.cli import UserError
+    from dualarm_hil.cli.arguments import MAX_SEED
     from dualarm_hil.sweep.engine import SweepSpec
     from dualarm_hil.sweep.grid import GridError, field_kind, parse_assignment, parse_values
 
@@ -52,10 +62,9 @@ def spec_from_args(args: argparse.Namespace):
         raise UserError(str(exc)) from None
     if param in fixed:
         raise UserError(f"{param} is both swept (--param) and fixed (--set/--t-max)")
-    if args.seeds < 1:
-        raise UserError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.workers is not None and args.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    if args.first_seed + args.seeds - 1 > MAX_SEED:
+        raise UserError(f"--first-seed {args.first_seed} with --seeds {args.seeds} goes past the last seed, "
+                        f"{MAX_SEED}")
     if args.scheduler and args.workers is not None:
         raise UserError("--workers is for the local pool; a Dask cluster has its own workers (drop one of them)")
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
@@ -90,11 +99,12 @@ def run(args: argparse.Namespace) -> int:
     )
 
     from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.cli.arguments import make_out_dir
     from dualarm_hil.sweep.engine import run_sweep
     from dualarm_hil.sweep.results import table
 
     spec = spec_from_args(args)
-    out = args.out or Path("sweeps") / f"{spec.param}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = make_out_dir(args.out or Path("sweeps") / f"{spec.param}-{time.strftime('%Y%m%d-%H%M%S')}")
     err = Console(stderr=True)
     where = f"Dask at {spec.scheduler}" if spec.scheduler else f"{spec.workers or 'cpu_count'} local workers"
     with Progress(TextColumn("[bold]sweep {task.description}"), BarColumn(), MofNCompleteColumn(),
