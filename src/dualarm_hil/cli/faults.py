@@ -36,6 +36,7 @@ def _onsets(text: str) -> tuple[float, ...]:
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `faults`."""
+    from dualarm_hil.cli.arguments import integer, output_dir, t_max
     from dualarm_hil.system.fault_spec import KIND_HELP
 
     p.add_argument("--case", choices=("dual", "balance", "both"), default="both",
@@ -47,14 +48,16 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="comma-separated fault kinds [all: " + ", ".join(KIND_HELP) + "]; babble lasts 5 s, the "
                         "others to the end of the run")
     p.add_argument("--onsets", default="5,10,15", metavar="S,S,...", help="fault onsets in s [%(default)s]")
-    p.add_argument("--seeds", type=int, default=1, metavar="N", help="seeds 0..N-1 per cell [%(default)s]")
+    p.add_argument("--seeds", type=integer(1, 10_000), default=1, metavar="N",
+                   help="seeds 0..N-1 per cell, 1..10000 [%(default)s]")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="fixed",
                    help="a fixed setting of every run (repeatable), e.g. --set fault_reaction=degrade")
-    p.add_argument("--t-max", type=float, default=None, metavar="S", help="t_max_s of every run [60]")
-    p.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes [os.cpu_count()]")
+    p.add_argument("--t-max", type=t_max, default=None, metavar="S", help="t_max_s of every run, s [60]")
+    p.add_argument("--workers", type=integer(1, 1024), default=None, metavar="N",
+                   help="local worker processes, 1..1024 [os.cpu_count()]")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on the Dask distributed cluster at ADDRESS (tcp://host:8786) instead of locally")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder [faults/<time>]")
+    p.add_argument("--out", type=output_dir, default=None, metavar="DIR", help="output folder [faults/<time>]")
     p.add_argument("--no-plots", action="store_true", help="skip the matrix plot")
 
 
@@ -63,26 +66,20 @@ def spec_from_args(args: argparse.Namespace):
     from dualarm_hil.bus import load_database
     from dualarm_hil.cli import UserError
     from dualarm_hil.sweep.campaign import CampaignSpec
-    from dualarm_hil.sweep.grid import GridError, parse_assignment
+    from dualarm_hil.sweep.grid import GridError, parse_assignments
     from dualarm_hil.system.fault_spec import KINDS
 
     nodes_all = [n.name for n in load_database().nodes]
-    nodes = _names(args.nodes, nodes_all, "nodes") if args.nodes else tuple(nodes_all)
-    kinds = _names(args.kinds, list(KINDS), "kinds") if args.kinds else KINDS
+    nodes = _names(args.nodes, nodes_all, "nodes") if args.nodes is not None else tuple(nodes_all)
+    kinds = _names(args.kinds, list(KINDS), "kinds") if args.kinds is not None else KINDS
     try:
-        fixed = dict(parse_assignment(a) for a in args.fixed)
+        fixed = parse_assignments(args.fixed)
     except GridError as exc:
         raise UserError(str(exc)) from None
     if "faults" in fixed:
         raise UserError("the campaign sets each run's fault itself: drop --set fault=...")
     if args.t_max is not None:
-        if not (math.isfinite(args.t_max) and args.t_max > 0):
-            raise UserError(f"--t-max must be a number of seconds > 0, got {args.t_max}")
         fixed["t_max_s"] = args.t_max
-    if not 1 <= args.seeds <= 10_000:
-        raise UserError(f"--seeds must be in 1..10000, got {args.seeds}")
-    if args.workers is not None and not 1 <= args.workers <= 1024:
-        raise UserError(f"--workers must be in 1..1024, got {args.workers}")
     if args.scheduler and args.workers is not None:
         raise UserError("--workers is for the local pool; a Dask cluster has its own workers (drop one of them)")
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
@@ -115,12 +112,11 @@ def run(args: argparse.Namespace) -> int:
     )
 
     from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.cli.arguments import make_out_dir
     from dualarm_hil.sweep.campaign import run_campaign, table
 
     spec = spec_from_args(args)
-    out = args.out or Path("faults") / time.strftime("%Y%m%d-%H%M%S")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} is a file, not a folder")
+    out = make_out_dir(args.out or Path("faults") / time.strftime("%Y%m%d-%H%M%S"))
     err = Console(stderr=True)
     counts: dict[str, int] = {}
     with Progress(TextColumn("[bold]faults"), BarColumn(), MofNCompleteColumn(),

@@ -30,7 +30,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-seed", type=seed, default=0, metavar="S",
                    help="start the seeds at S, 0..2**32-1 [%(default)s]")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="fixed",
-                   help="a fixed setting of every run (repeatable), e.g. --set compensate_latency=true")
+                   help="a fixed setting of every run (repeatable), e.g. --set compensate_latency=true; "
+                        "--set fault=JC_A3:silent@10 injects that fault into every run (docs/faults.md)")
     p.add_argument("--t-max", type=t_max, default=None, metavar="S",
                    help="t_max_s of every run, (0, 86400] (the same as --set t_max_s=S) [RunConfig's 60 s]")
     p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None, metavar="N",
@@ -49,13 +50,13 @@ def spec_from_args(args: argparse.Namespace):
     from dualarm_hil.cli import UserError
     from dualarm_hil.cli.arguments import MAX_SEED
     from dualarm_hil.sweep.engine import SweepSpec
-    from dualarm_hil.sweep.grid import GridError, field_kind, parse_assignment, parse_values
+    from dualarm_hil.sweep.grid import GridError, field_kind, parse_assignments, parse_values
 
     try:
         param = args.param.replace("-", "_")
         field_kind(param)
         values = parse_values(param, args.values)
-        fixed = dict(parse_assignment(a) for a in args.fixed)
+        fixed = parse_assignments(args.fixed)
         if args.t_max is not None:
             fixed["t_max_s"] = args.t_max
     except GridError as exc:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from dualarm_hil.system.config import RunConfig
+from dualarm_hil.system.fault_spec import parse_fault
 
 #: Fields that are not swept with --param: the case and the seed have their own options, the rest is not a
 #: single number or choice.
@@ -120,12 +121,27 @@ def parse_values(name: str, text: str) -> list[Any]:
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` for a fixed setting of every run of the sweep (``t_max_s=30``)."""
+    """``NAME=VALUE`` for a fixed setting of every run of the sweep (``t_max_s=30``); ``fault=SPEC`` injects a
+    fault (``NODE:KIND@ONSET_S[+DURATION_S]``, docs/faults.md) into every run, as ``faults``."""
     name, sep, value = text.partition("=")
     if not sep:
         raise GridError(f"--set expects NAME=VALUE, got {text!r}")
     name = name.strip().replace("-", "_")
+    if name in ("fault", "faults"):
+        try:
+            return "faults", (parse_fault(value),)
+        except ValueError as exc:
+            raise GridError(str(exc)) from None
     return name, parse_value(field_kind(name), value)
+
+
+def parse_assignments(texts: list[str]) -> dict[str, Any]:
+    """Every ``--set``: a later one of a name wins, except ``fault=``, which add up."""
+    fixed: dict[str, Any] = {}
+    for text in texts:
+        name, value = parse_assignment(text)
+        fixed[name] = fixed.get("faults", ()) + value if name == "faults" else value
+    return fixed
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ COLUMNS: tuple[str, ...] = (
     "final_orientation_error_b_deg", "max_base_position_deviation_m", "max_base_attitude_deviation_deg",
     "base_position_change_norm_m", "base_attitude_change_norm_deg", "rw_torque_min_nm", "rw_torque_max_nm",
     "frames_sent", "frames_rejected", "frames_lost", "stale_inputs", "jc_safe_hold", "jc_resets", "bus_load_pct",
-    "bus_max_latency_us", "bus_within_wcrt", "error",
+    "bus_max_latency_us", "bus_within_wcrt", "outcome", "faults_detected", "detection_latency_s", "unsafe", "error",
 )
 
 
@@ -65,6 +65,10 @@ def row_from_summary(point: GridPoint, s: dict[str, Any]) -> dict[str, Any]:
         bus_within_wcrt=bus.get("all_within_wcrt"),
         error=s.get("error"),
     )
+    faults = s.get("faults") or {}
+    latencies = [f["latency_s"] for f in faults.get("injected", []) if f.get("latency_s") is not None]
+    row.update(outcome=s.get("outcome"), faults_detected=len(faults.get("detected", [])),
+               detection_latency_s=min(latencies, default=None), unsafe=(s.get("safety") or {}).get("unsafe"))
     for k in ("a", "b"):
         if k in errors:
             row[f"final_position_error_{k}_m"] = errors[k]["position_m"]
