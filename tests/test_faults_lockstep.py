@@ -57,14 +57,26 @@ def test_a_dead_jc_switches_its_drive_off_and_a_hung_one_keeps_its_last_torque()
     assert np.all(frozen == frozen[0]) and frozen[0] != 0.0
 
 
-def test_a_silent_planner_is_caught_by_the_jcs_watchdogs_and_the_run_ends_stopped() -> None:
+def test_a_silent_planner_finds_itself_cut_off_and_the_jcs_watchdogs_stop_them() -> None:
     s = run("dual", "PLANNER:silent@2").summary
-    by_jcs = [d for d in s["faults"]["detected"] if d["node"] == "PLANNER"]
-    assert by_jcs and by_jcs[0]["by"].startswith("JC_")
-    # 3 planner periods without a command (the last one left at 1.79 s), detected at the JC's next tick
-    assert 0.5 < by_jcs[0]["latency_s"] <= 0.8
+    mine = [d for d in s["faults"]["detected"] if d["node"] == "PLANNER"]
+    # its SYNCs stop, so every node falls silent in the same window: the planner names itself ...
+    assert mine[0]["by"] == "PLANNER" and mine[0]["latency_s"] == pytest.approx(0.29)
+    assert "all 18 nodes lost at once" in mine[0]["detail"]
+    # ... but its ESTOP cannot reach anyone: each JC stops on its watchdog, 3 periods after the last command
+    # (1.79 s), at its next tick
+    by_jcs = [d for d in mine if d["by"] != "PLANNER"]
+    assert by_jcs and by_jcs[0]["by"].startswith("JC_") and 0.5 < by_jcs[0]["latency_s"] <= 0.8
     assert s["status"] == "fault_stop" and s["outcome"] == "fault_stop" and not s["safety"]["unsafe"]
     assert s["jc_safe_hold_causes"] == {"watchdog": 12}
+
+
+def test_a_babbling_planner_is_named_by_itself_from_every_node_going_silent() -> None:
+    s = run("dual", "PLANNER:babble@2+2").summary
+    injected = s["faults"]["injected"][0]
+    assert injected["detected_t_s"] == pytest.approx(2.29) and s["outcome"] == "fault_stop"
+    assert s["frames"]["rejected_by_reason"]["bad_crc"] > 1000  # its garbage ESTOPs, refused by every receiver
+    assert s["jc_safe_hold_causes"] == {"e-stop": 12}  # its real ESTOP gets through once the babble ends
 
 
 def test_degrade_lets_the_whole_arm_capture_alone_while_the_faulty_arm_holds() -> None:

@@ -166,6 +166,24 @@ def test_a_node_never_heard_from_is_lost_at_the_boot_timeout_and_not_before() ->
     assert [(d.node, d.kind) for d in found] == [("RWC", "lost")] and "by 2 s" in found[0].detail
 
 
+def test_every_node_lost_at_once_names_the_planner_itself() -> None:
+    bus = Bus()
+    bus.cycle(0)
+    every = tuple(bus.sup.nodes)
+    assert bus.cycle(1, skip=every) == []
+    found = bus.cycle(2, skip=every)
+    assert {d.node for d in found} == {*every, "PLANNER"} and found[-1].node == "PLANNER"
+    assert found[-1].kind == "lost" and f"all {len(every)} nodes lost at once" in found[-1].detail
+
+
+def test_some_nodes_lost_do_not_blame_the_planner() -> None:
+    bus = Bus()
+    bus.cycle(0)
+    some = tuple(bus.sup.nodes)[:-1]
+    bus.cycle(1, skip=some)
+    assert "PLANNER" not in {d.node for d in bus.cycle(2, skip=some)}
+
+
 def test_supervision_switched_off_finds_nothing() -> None:
     bus = Bus(SupervisionConfig(enabled=False))
     for k in range(12):

@@ -12,6 +12,9 @@ heartbeat against 1.5 of its DBC period. At each release `Supervisor.check` says
 * ``babbling``: more frames in one window than the node's budget (its expected frames times a factor);
 * ``out_of_limits``: a JC reports its joint at or beyond its angle limit, or faster than its rate limit.
 
+Every node lost in the same window also makes the planner itself ``lost``: its own frames (SYNC, which every
+node answers) no longer reach them, or the bus failed.
+
 It owns no clock and no bus: the planner node hands it what arrived (`frame`, `decoded`) and asks it at its
 release (`check`). Which frames, periods and senders there are comes from the DBC.
 """
@@ -109,6 +112,7 @@ class Supervisor:
                  planner: str = "PLANNER") -> None:
         self.config = config or SupervisionConfig()
         self.cycle_ns = int(cycle_ns)
+        self.planner = planner
         self._sender: dict[int, str] = {}
         self._watched: dict[str, _Watched] = {}
         self._heartbeat_of: dict[str, str] = {}
@@ -211,6 +215,12 @@ class Supervisor:
             elif t_ns - watch.heartbeat_ns > limit:
                 self._flag(node, "lost", t_ns, f"heartbeat overdue ({(t_ns - watch.heartbeat_ns) / 1e9:.2f} s "
                            f"since the last, limit {limit / 1e9:g} s)")
+        lost_now = {d.node for d in self._pending if d.kind == "lost"}
+        if lost_now and lost_now == set(self.nodes) and self.planner not in self.faulty:
+            # every node lost in the same window: it is the planner's own frames (SYNC first) that stopped
+            # reaching them, or the bus itself
+            self._pending.append(Detection(self.planner, "lost", t_ns, f"all {len(lost_now)} nodes lost at once: "
+                                           "the planner's own transmissions (or the bus) failed"))
         self._window_start_ns = t_ns
         # stamped with the release: that is when the planner acts on them (the evidence's own time is in detail)
         found = [Detection(d.node, d.kind, t_ns, d.detail) for d in self._pending]
