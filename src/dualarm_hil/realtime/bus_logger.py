@@ -76,6 +76,9 @@ class BusLogger:
         self._grippers = {self.codec.frame_id(f"GRIPPER_CMD_{k}"): k.lower() for k in ("A", "B")}
         #: arm -> wall timestamp [s] of the first gripper CLOSE command seen on the bus
         self.close_seen: dict[str, float] = {}
+        #: wall timestamp [s] of the first active ESTOP seen on the bus (the planner stopped on a fault)
+        self.estop_seen: float | None = None
+        self._estop_id = self.codec.frame_id("ESTOP")
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="bus-logger", daemon=True)
         self.error: str | None = None
@@ -91,6 +94,10 @@ class BusLogger:
         for listener in self.listeners:
             listener.on_message_received(msg)
         self.frames += 1
+        if msg.arbitration_id == self._estop_id and self.estop_seen is None:
+            res = self.codec.decode(msg)
+            if isinstance(res, Decoded) and int(res.values["Active"]):
+                self.estop_seen = msg.timestamp
         arm = self._grippers.get(msg.arbitration_id)
         if arm is not None and arm not in self.close_seen:
             res = self.codec.decode(msg)

@@ -37,6 +37,15 @@ from dualarm_hil.realtime.configs import jc_config_to_dict, read_json, write_jso
 from dualarm_hil.realtime.diagnostics.deadlines import loop_targets, planner_deadlines, worst
 from dualarm_hil.realtime.diagnostics.probe import start_probes
 from dualarm_hil.realtime.diagnostics.reports import trace_reports
+from dualarm_hil.realtime.fault_signals import (
+    SignalFault,
+    annotate,
+    apply_due,
+    assign,
+    next_signal_ns,
+    refuse_wire_faults,
+    release,
+)
 from dualarm_hil.realtime.process import ENV_PARENT_PID, ENV_RUN_ID, StopFlag, resolve_rt_priority
 from dualarm_hil.realtime.roles import JC_OFFSET_NS, jc_configs_of
 from dualarm_hil.realtime.shm_wires import JOINTS
@@ -49,7 +58,7 @@ from dualarm_hil.realtime.transport import (
     resolve_bus,
 )
 from dualarm_hil.robot.params import mission_arms
-from dualarm_hil.system.run_summary import SETTLE_NS, write_run_folder
+from dualarm_hil.system.run_summary import FAULT_SETTLE_NS, SETTLE_NS, write_run_folder
 
 Array = NDArray[np.float64]
 LAYOUTS = ("per-node", "grouped", "compact")
@@ -92,6 +101,13 @@ class _Proc:
     log: Path
     popen: subprocess.Popen | None = None
     killed: bool = False
+    #: the DBC nodes it hosts, and whether an injected fault stopped or killed it (then it is not a failure)
+    nodes: tuple[str, ...] = ()
+    faulted: bool = False
+
+
+#: The DBC nodes each role's process hosts.
+ROLE_NODES = {"plant": (), "planner": ("PLANNER",), "sensors": ("CAM_A", "CAM_B", "GNC", "RWC", "EEC_A", "EEC_B")}
 
 
 def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_scale: float, t_max_s: float,
@@ -137,8 +153,16 @@ def process_plan(layout: str, *, run_dir: Path, shm: str, spec: BusSpec, time_sc
                                *prepoll]))
     nodes = run_dir / "nodes"
     logs = run_dir / "logs"
+
+    def hosts(name: str) -> tuple[str, ...]:
+        if name.startswith("jc-"):
+            return (f"JC_{name[3:]}",)
+        if name == "jcs":
+            return tuple(f"JC_{j}" for j in joints)
+        return tuple(n for role in name.split("+") for n in ROLE_NODES[role])
+
     return [_Proc(name, [py, *argv, *common, "--name", name, "--results", str(nodes / f"{name}.json")],
-                  nodes / f"{name}.json", logs / f"{name}.log") for name, argv in groups]
+                  nodes / f"{name}.json", logs / f"{name}.log", nodes=hosts(name)) for name, argv in groups]
 
 
 def default_out_dir(case: str) -> Path:
@@ -161,6 +185,8 @@ class _Launch:
         self.clock: RunClock | None = None
         self.notes: list[str] = []
         self.probes: list[subprocess.Popen] = []
+        #: the faults done by signals (`fault_signals`)
+        self.signals: list[SignalFault] = []
 
     def env(self) -> dict[str, str]:
         """The environment of every process the run starts: its id, the launcher's pid, single-threaded BLAS."""
@@ -178,10 +204,19 @@ class _Launch:
     def failed_process(self) -> str | None:
         """A line naming the first process that exited, with the end of its log; None while all run."""
         for p in self.procs:
-            if p.popen is not None and p.popen.poll() is not None:
+            if p.popen is not None and not p.faulted and p.popen.poll() is not None:
+                if self._faulted_since(p):  # it died of its fault (read the clock after the exit was seen)
+                    continue
                 tail = p.log.read_text(errors="replace").strip().splitlines()[-1:] if p.log.exists() else []
                 return f"process {p.name} exited with code {p.popen.returncode}" + (f": {tail[0]}" if tail else "")
         return None
+
+    def _faulted_since(self, proc: _Proc) -> bool:
+        """Whether an injected hang or dead of ``proc``'s node has begun by now (its exit is then the fault's)."""
+        now = self.clock.bus_now_ns() if self.clock is not None else None
+        hit = now is not None and any(s.proc is proc and s.spec.onset_ns <= now for s in self.signals)
+        proc.faulted = proc.faulted or hit
+        return hit
 
     def wait_ready(self, ready_r: int, timeout_s: float) -> None:
         waiting = {p.name for p in self.procs}
@@ -217,7 +252,9 @@ class _Launch:
 
     def terminate(self) -> None:
         """SIGTERM every process still running (the JCs first: the fastest to stop) and the probes (which write
-        their traces when they stop), wait, SIGKILL what is left."""
+        their traces when they stop), wait, SIGKILL what is left. A process an injected hang stopped is
+        continued first, so that it can stop."""
+        release(self.signals)
         running = [(p.name, p.popen) for p in sorted(self.procs, key=lambda p: not p.name.startswith("jc"))
                    if p.popen is not None] + [(f"probe pid {probe.pid}", probe) for probe in self.probes]
         for _name, popen in running:
@@ -303,6 +340,7 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
     """
     o = options or RealtimeOptions()
     time_scale, layout, exclude, probe = o.time_scale, o.layout, o.exclude, o.probe
+    refuse_wire_faults(cfg.faults)
     from dualarm_hil.system.assembly import build_system
 
     spec = o.bus_spec()
@@ -344,6 +382,7 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
         procs = process_plan(layout, run_dir=out, shm=block.name, spec=spec, time_scale=time_scale,
                              t_max_s=cfg.t_max_s, rt_priority=base_priority, jc_offset_us=o.jc_offset_us,
                              exclude=exclude)
+        run.signals = assign(cfg.faults, procs)
         if probe:
             run.probes = start_probes(out / "nodes", out / "logs", cfg.t_max_s * time_scale + o.startup_timeout_s
                                       + 60.0, run.env())
@@ -400,8 +439,12 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
         if failed:
             status = "failed"
             error = "; ".join(f"{n}: {reports[n].get('error')}" for n in failed)
+    if status == "completed" and (planner or {}).get("supervision", {}).get("stopped_s") is not None:
+        status = "fault_stop"  # the planner stopped on a fault (and t_max came before the settle time ran out)
+    ended_s = run.clock.bus_from_wall_s(ended_wall_ns / 1e9) / 1e9 if run.clock is not None else None
     summary = realtime_summary(cfg, reports, table, status=status, error=error, wall_s=wall, timing=timing,
-                               bus=bus_info)
+                               bus=bus_info, ended_s=ended_s)
+    annotate(summary["faults"]["injected"], run.signals)
     if "PLANNER" not in nodes_of(reports) and logger is not None and epoch is not None and run.clock is not None:
         _captures_from_bus(summary, logger, run.clock, cfg, table)
     result = RealtimeResult(summary, table, out)
@@ -416,17 +459,23 @@ def _supervise(run: _Launch, logger: BusLogger, cfg: Any, progress: ProgressFn |
     mission = mission_arms(cfg.case)
     t_end = int(round(cfg.t_max_s * 1e9))
     while True:
-        time.sleep(POLL_S)
+        due = next_signal_ns(run.signals)  # a fault's signal goes out at its time, not up to a poll later
+        wait_s = POLL_S if due is None else (clock.mono_at(due) - time.monotonic_ns()) / 1e9
+        time.sleep(min(max(wait_s, 0.0), POLL_S))
         now = clock.bus_now_ns()
         if progress is not None:
             progress(max(now, 0) / 1e9, cfg.t_max_s)
         if run.stop():
             return "interrupted", f"signal {run.stop.signal}"
+        apply_due(run.signals, now, run.say)  # before the process check: a faulted process has not failed
         if (why := run.failed_process()) is not None:
             return "failed", why
         if logger.error is not None:
             return "failed", f"bus logger: {logger.error}"
-        if all(k in logger.close_seen for k in mission):
+        if logger.estop_seen is not None:  # the planner stopped on a fault: let the joints come to rest
+            if now >= clock.bus_from_wall_s(logger.estop_seen) + FAULT_SETTLE_NS:
+                return "fault_stop", None
+        elif all(k in logger.close_seen for k in mission):
             done = max(clock.bus_from_wall_s(logger.close_seen[k]) for k in mission)
             if now >= done + SETTLE_NS:
                 return "completed", None

@@ -81,6 +81,12 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="JC ticks this long after the plant step of the same millisecond, plus (i mod 5) ms for "
                         "joint i [%(default)s]")
     g.add_argument("--name", default=None, help="process name in logs and reports")
+    g.add_argument("--faults", action="append", default=[], metavar="SPEC",
+                   help="inject NODE:KIND@ONSET_S[+DURATION_S] (silent, hang or dead) into a node of this process, "
+                        "as the lockstep run does (docs/faults.md; repeatable)")
+    g.add_argument("--fault-signals", action="store_true",
+                   help="the node is alone in this process: a hang stops the process (SIGSTOP, until SIGCONT), "
+                        "dead kills it (SIGKILL)")
 
 
 def bus_spec_from_args(args: argparse.Namespace) -> BusSpec:
@@ -191,6 +197,8 @@ class NodeProcess:
                     if not creates_shm:
                         raise
             hosted = build(block, self.now_ns)
+            if args.faults:
+                hosted.components = faulty_components(hosted.components, args.faults, args.fault_signals)
             if hosted.block is not None:
                 block = hosted.block
                 self.say(f"created the wire block {block.name!r}")
@@ -223,7 +231,8 @@ class NodeProcess:
             executor = RealtimeExecutor(port, clock, prepoll_ns=int(round(args.prepoll_us * 1e3)))
             for component, opts in hosted.components:
                 executor.add(component, **opts)
-            if block is not None and any(type(c).__name__ == "JointController" for c in executor.components):
+            if block is not None and any(type(getattr(c, "wrapped", c)).__name__ == "JointController"
+                                        for c in executor.components):
                 self._wait_for_plant(block, stop)
             if port is not None:
                 port.poll()  # anything queued before the epoch is not this run's
@@ -306,6 +315,30 @@ class NodeProcess:
                 except Exception:  # the report must still be written
                     traceback.print_exc()
             write_report(self.args.results, rep)
+
+
+def faulty_components(components: list[tuple[Any, dict[str, Any]]], texts: list[str], signals: bool = False
+                      ) -> list[tuple[Any, dict[str, Any]]]:
+    """The process's components with the ``--faults`` on them (`FaultyNode`, as in lockstep; with ``signals``
+    a hang or dead stops or kills this process, `fault_signals.signal_self`); a fault on a node this process does
+    not host is an error."""
+    from dualarm_hil.realtime.fault_signals import signal_self
+    from dualarm_hil.system.fault_injection import WIRE_KINDS, FaultyNode
+    from dualarm_hil.system.fault_spec import parse_fault
+
+    faults = [parse_fault(text) for text in texts]
+    names = {getattr(c, "name", None) for c, _ in components}
+    for f in faults:
+        if f.node not in names:
+            hosted = ", ".join(sorted(map(str, names)))
+            raise ValueError(f"fault {f}: {f.node} is not a node of this process ({hosted})")
+        if f.kind in WIRE_KINDS:
+            raise ValueError(f"fault {f}: {f.kind} acts on the wire and needs the lockstep bus model")
+    out = []
+    for c, opts in components:
+        mine = [f for f in faults if f.node == getattr(c, "name", None)]
+        out.append((FaultyNode(c, mine, on_start=signal_self if signals else None), opts) if mine else (c, opts))
+    return out
 
 
 def builder_for(roles: list[str], *, joints: list[str] | None = None, follow: list[str] | None = None,

@@ -37,7 +37,8 @@ def timing_of(reports: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def realtime_summary(cfg: Any, reports: dict[str, dict[str, Any]], table: Array, *, status: str, error: str | None,
-                     wall_s: float, timing: dict[str, Any], bus: dict[str, Any]) -> RunSummary:
+                     wall_s: float, timing: dict[str, Any], bus: dict[str, Any],
+                     ended_s: float | None = None) -> RunSummary:
     """The summary of a real-time run: `build_summary` of its processes' reports, with ``bus`` and ``timing``."""
     nodes = nodes_of(reports)
     captures = {k: v / 1e9 for k, v in nodes.get("PLANNER", {}).get("captured_ns", {}).items()}
@@ -47,7 +48,8 @@ def realtime_summary(cfg: Any, reports: dict[str, dict[str, Any]], table: Array,
                             lost=bus.get("lost", 0), status=status, error=error,
                             true_pose_at_close=true_pose_from_table(table, captures, Limits()),
                             error_frames_seen=max([0] + [(r.get("bus") or {}).get("error_frames", 0)
-                                                         for r in reports.values()]))
+                                                         for r in reports.values()]),
+                            judged_until_s=ended_s)
     summary["bus"] = bus
     summary["timing"] = timing
     summary["jobs"] = job_summary(*(rep.get("jobs") or {} for rep in reports.values()))

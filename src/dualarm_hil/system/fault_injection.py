@@ -8,7 +8,7 @@ node's process (`dualarm_hil.realtime.launcher`).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import can
@@ -30,9 +30,14 @@ class FaultyNode:
     * ``dead``: as ``hang`` for good, with the drive switched off first (a JC's torque, the wheels' torques 0).
     """
 
-    def __init__(self, node: Any, faults: Sequence[FaultSpec]) -> None:
-        self.node = node
+    def __init__(self, node: Any, faults: Sequence[FaultSpec], *,
+                 on_start: Callable[[FaultSpec], None] | None = None) -> None:
+        self.node = self.wrapped = node
         self.faults = tuple(faults)
+        #: called once as each fault begins, after its own effect is set up (a real-time node process stops or
+        #: kills itself here: `dualarm_hil.realtime.fault_signals`)
+        self.on_start = on_start
+        self._started: set[FaultSpec] = set()
         self.name = node.name
         self.period_ns = node.period_ns
         self.phase_ns = getattr(node, "phase_ns", 0)
@@ -42,17 +47,23 @@ class FaultyNode:
         self.dropped_frames = 0
 
     def __getattr__(self, name: str) -> Any:
-        if name == "jobs":  # only a node that declares jobs has them (the executor asks with getattr)
-            return self.node.jobs
+        if name in ("jobs", "wakeup"):  # only a node that declares them has them (the executors ask with getattr)
+            return getattr(self.node, name)
         raise AttributeError(name)
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
         """The node's step as the active faults leave it."""
-        kinds = {f.kind for f in self.faults if f.active(t_ns)}
+        active = [f for f in self.faults if f.active(t_ns)]
+        kinds = {f.kind for f in active}
+        if "dead" in kinds and not self._drive_off_done:
+            drive_off(self.node)
+            self._drive_off_done = True
+        for f in active:
+            if f not in self._started:
+                self._started.add(f)
+                if self.on_start is not None:
+                    self.on_start(f)
         if "dead" in kinds:
-            if not self._drive_off_done:
-                drive_off(self.node)
-                self._drive_off_done = True
             self.skipped_steps += 1
             return []
         if "hang" in kinds:

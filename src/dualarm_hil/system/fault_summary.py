@@ -57,11 +57,14 @@ def reaction_time_s(nodes: dict[str, dict[str, Any]], found: list[dict[str, Any]
     return min(times) if times else None
 
 
-def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: float | None) -> dict[str, Any]:
+def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: float | None,
+           until_s: float | None = None) -> dict[str, Any]:
     """Whether the robot stayed safe: no joint beyond its angle limit over the run, and every live joint the
     reaction stopped at rest ``REACTION_S`` after it (a dead or hung JC's joint is not live: it is free, or
     driven by the last torque)."""
     col = {name: i for i, name in enumerate(COLUMNS)}
+    if until_s is not None and len(table):
+        table = table[table[:, col["t_s"]] <= until_s]
     violation = 0.0
     if len(table):
         theta = table[:, [col[f"theta_{j}_rad"] for j in _JOINTS]]
@@ -100,7 +103,7 @@ def outcome(status: str, captured: bool, degraded: bool, unsafe: bool, injected:
 
 
 def fault_sections(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, status: str,
-                   captured: bool) -> dict[str, Any]:
+                   captured: bool, judged_until_s: float | None = None) -> dict[str, Any]:
     """The summary's ``faults``, ``safety``, ``captured_degraded`` and ``outcome``."""
     found = detections(cfg, nodes)
     sup = nodes.get("PLANNER", {}).get("supervision", {})
@@ -110,7 +113,7 @@ def fault_sections(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, 
         entry["detected_t_s"] = mine[0]["t_s"] if mine else None
         entry["latency_s"] = mine[0]["latency_s"] if mine else None
     t_react = reaction_time_s(nodes, found)
-    safe = safety(cfg, nodes, table, t_react)
+    safe = safety(cfg, nodes, table, t_react, judged_until_s)
     degraded = bool(sup.get("degraded"))
     detected_injected = any(e["detected_t_s"] is not None for e in injected)
     return {

@@ -99,7 +99,8 @@ def rejected_by_reason(nodes: dict[str, dict[str, Any]]) -> dict[str, int]:
 def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t_ns: int, wall_s: float,
                   frames_sent: int | None, lost: int, status: str, error: str | None,
                   true_pose_at_close: dict[str, Any], bus_off: int | None = None,
-                  bus_errors: dict[str, Any] | None = None, error_frames_seen: int = 0) -> RunSummary:
+                  bus_errors: dict[str, Any] | None = None, error_frames_seen: int = 0,
+                  judged_until_s: float | None = None) -> RunSummary:
     """The summary of a run from its nodes' reports (by node name) and its trajectories ``table``.
 
     ``lost`` counts frames dropped before their transmit queue, ``bus_off`` those that vanished because their
@@ -109,6 +110,9 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
 
     ``true_pose_at_close`` is the true handle pose at each close: the lockstep plant records it exactly, a
     real-time run reads it off the table (`system.summary.true_pose_from_table`).
+
+    ``judged_until_s`` ends the time the safety verdict looks at (a real-time run: when it ended, before its
+    processes were stopped one by one and the plant ran on without its JCs).
     """
     planner = nodes.get("PLANNER", {})
     captures = {k: v / 1e9 for k, v in planner.get("captured_ns", {}).items()}
@@ -152,7 +156,8 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
                                      "clock_drift_ppm": rep["clock_drift_ppm"], "accepted": rep["accepted"],
                                      "rejected": rep["rejected"]} for name, rep in jcs.items()},
         **safe_hold_summary(jcs),  # type: ignore[typeddict-item]
-        **fault_sections(cfg, nodes, table, status=status, captured=captured),  # type: ignore[typeddict-item]
+        **fault_sections(cfg, nodes, table, status=status, captured=captured,  # type: ignore[typeddict-item]
+                         judged_until_s=judged_until_s),
         "config": cfg.as_dict(),
     }
 
