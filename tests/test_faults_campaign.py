@@ -55,6 +55,7 @@ def test_the_command_runs_the_matrix_and_writes_csv_json_and_plot(tmp_path, caps
     assert meta["matrix"]["dual"]["JC_B1"]["hang"] == {"worst": "fault_stop", "counts": {"fault_stop": 1}}
     assert meta["command"][:2] == ["dualarm-hil", "faults"]
     assert (out / "fault_matrix.png").stat().st_size > 1000 and len(list((out / "runs").glob("*.json"))) == 4
+    assert "| JC_B1 | fault_stop 1F | fault_stop 1F |" in (out / "matrix.md").read_text()
     text = capsys.readouterr().out
     assert "fault campaign — case dual" in text and "JC_B1" in text and "finished 4/4 runs" in text
 

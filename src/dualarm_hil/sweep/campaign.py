@@ -131,7 +131,8 @@ def _results(valid: list[GridPoint], spec: CampaignSpec) -> Iterator[Result]:
 def run_campaign(spec: CampaignSpec, out: Path, *, on_start: Callable[[int], None] | None = None,
                  on_row: Callable[[dict[str, Any]], None] | None = None,
                  command: list[str] | None = None) -> CampaignOutcome:
-    """Run ``spec`` into ``out``: faults.csv (row by row), runs/*.json, campaign.json and fault_matrix.png."""
+    """Run ``spec`` into ``out``: faults.csv (row by row), runs/*.json, campaign.json, matrix.md and
+    fault_matrix.png."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
     points = campaign_points(spec)
@@ -173,6 +174,9 @@ def run_campaign(spec: CampaignSpec, out: Path, *, on_start: Callable[[int], Non
                 close()
     wall = time.perf_counter() - t0
     files = [out / "faults.csv", out / "campaign.json"]
+    if rows:
+        (out / "matrix.md").write_text(markdown(rows, spec))
+        files.append(out / "matrix.md")
     if spec.plots and rows:
         files.append(write_matrix_plot(out / "fault_matrix.png", rows, spec))
     cells = {case: {node: {kind: {"worst": worst(list(c)), "counts": dict(c)} for kind, c in kinds.items()}
@@ -183,6 +187,9 @@ def run_campaign(spec: CampaignSpec, out: Path, *, on_start: Callable[[int], Non
     return CampaignOutcome(points, sorted(rows, key=lambda r: r["index"]), interrupted, wall, files)
 
 
+#: One letter per outcome, for the counts in a matrix cell ("2F 1C": two fault_stop, one captured).
+LETTERS = {"captured": "C", "captured_degraded": "D", "fault_stop": "F", "unsafe": "U", "undetected": "N",
+           "no_capture": "X", "failed": "E", "invalid": "I", "interrupted": "S"}
 #: Cell colours of the matrix plot, by outcome.
 COLOURS = {"captured": "#2e7d32", "captured_degraded": "#9ccc65", "fault_stop": "#42a5f5", "no_capture": "#bdbdbd",
            "undetected": "#ffb300", "unsafe": "#e53935", "failed": "#6a1b9a", "invalid": "#000000",
@@ -208,8 +215,9 @@ def write_matrix_plot(path: Path, rows: Sequence[dict[str, Any]], spec: Campaign
                 if not counts:
                     continue
                 w = worst(list(counts))
-                ax.add_patch(plt.Rectangle((j, i), 1, 1, color=COLOURS.get(w, "#000000")))
-                label = " ".join(f"{n}{o[0].upper()}" for o, n in sorted(counts.items()))
+                ax.add_patch(plt.Rectangle((j, i), 1, 1, facecolor=COLOURS.get(w, "#000000"), edgecolor="white",
+                                           linewidth=1.0))
+                label = " ".join(f"{n}{LETTERS.get(o, '?')}" for o, n in sorted(counts.items()))
                 ax.text(j + 0.5, i + 0.5, label, ha="center", va="center", fontsize=6)
         ax.set_xlim(0, len(spec.kinds))
         ax.set_ylim(len(spec.nodes), 0)
@@ -217,7 +225,8 @@ def write_matrix_plot(path: Path, rows: Sequence[dict[str, Any]], spec: Campaign
         ax.set_yticks([i + 0.5 for i in range(len(spec.nodes))], spec.nodes, fontsize=7)
         ax.set_title(f"case {case}", fontsize=9)
     shown = sorted({r["outcome"] for r in rows}, key=lambda o: OUTCOME_ORDER.index(o) if o in OUTCOME_ORDER else 99)
-    fig.legend(handles=[Patch(color=COLOURS.get(o, "#000000"), label=o) for o in shown], loc="lower center",
+    fig.legend(handles=[Patch(color=COLOURS.get(o, "#000000"), label=f"{o} ({LETTERS.get(o, '?')})")
+                        for o in shown], loc="lower center",
                ncol=len(shown), fontsize=7, frameon=False)
     fig.suptitle(f"fault campaign: worst outcome per cell over onsets {', '.join(f'{t:g}' for t in spec.onsets_s)} s",
                  fontsize=9)
@@ -225,6 +234,26 @@ def write_matrix_plot(path: Path, rows: Sequence[dict[str, Any]], spec: Campaign
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def markdown(rows: Sequence[dict[str, Any]], spec: CampaignSpec) -> str:
+    """The matrix as Markdown tables, one per case: each cell the worst outcome and the counts (`LETTERS`)."""
+    cells = matrix(rows)
+    out = []
+    for case in spec.cases:
+        if case not in cells:
+            continue
+        out += [f"case {case}:", "", "| node | " + " | ".join(spec.kinds) + " |",
+                "|---|" + "---|" * len(spec.kinds)]
+        for node in spec.nodes:
+            entries = []
+            for kind in spec.kinds:
+                counts = cells[case].get(node, {}).get(kind)
+                entries.append("—" if not counts else f"{worst(list(counts))} "
+                               + " ".join(f"{n}{LETTERS.get(o, '?')}" for o, n in sorted(counts.items())))
+            out.append(f"| {node} | " + " | ".join(entries) + " |")
+        out.append("")
+    return "\n".join(out)
 
 
 def table(rows: Sequence[dict[str, Any]], spec: CampaignSpec):
