@@ -44,6 +44,9 @@ def test_each_fault_is_detected_named_and_stopped_safely(spec: str, kind: str) -
                                                       and node.startswith("JC_") else set())
     assert running <= stopped and s["jc_safe_hold_causes"].get("e-stop", 0) >= len(running)
     assert s["sim_time_s"] == pytest.approx(first[0]["t_s"] + 3.0, abs=0.01)
+    # the ESTOP left at the detecting release itself: the first JC stopped by it within the frame's latency
+    t_estop = min(t for jc in r.system.joints for t, _o, _n, why in jc.stats.transitions if why == "e-stop")
+    assert 0 <= t_estop / 1e9 - s["faults"]["stopped_s"] < 0.01
 
 
 def test_a_dead_jc_switches_its_drive_off_and_a_hung_one_keeps_its_last_torque() -> None:
@@ -80,10 +83,15 @@ def test_a_babbling_planner_is_named_by_itself_from_every_node_going_silent() ->
 
 
 def test_degrade_lets_the_whole_arm_capture_alone_while_the_faulty_arm_holds() -> None:
-    s = run("dual", "JC_B3:silent@10", t_max_s=30, fault_reaction="degrade").summary
+    r = run("dual", "JC_B3:silent@10", t_max_s=30, fault_reaction="degrade")
+    s = r.summary
     assert s["outcome"] == "captured_degraded" and s["status"] == "completed" and not s["captured"]
     assert s["capture_time_by_arm_s"] == {"a": pytest.approx(15.04, abs=0.26)}  # arm-a alone, as with "each"
     assert s["faults"]["held_arms"] == ["b"] and s["faults"]["stopped_s"] is None
+    # from the hold on, the plan itself has arm-b still (Eq. 63's other-arm rate for arm-a's solve is zero too)
+    held_at = s["faults"]["responses"][0]["t_s"]
+    after = [e["rate_d"] for e in r.system.planner.log if e["t"] > held_at]
+    assert after and all(rate == 0.0 for entry in after for rate in entry[6:])
     assert s["safety"]["live_joints_checked"] == [f"JC_B{i}" for i in range(1, 7)] and not s["safety"]["unsafe"]
 
 

@@ -355,3 +355,37 @@ def test_wheel_watchdog_follows_the_planner_cycle(hz: int) -> None:
     assert bench.rwc.watchdog_trips == 0
     bench.step(last + 3 * cycle + 5 * MS)
     assert bench.rwc.watchdog_trips == 1 and bench.rwc.watchdog_fault
+
+
+# -- ESTOP --------------------------------------------------------------------------------------------------------
+
+def estop(sender: E2ESender, t_ns: int, active: bool = True) -> can.Message:
+    return sender.encode({"Reason": "NODE_LOST", "Active": "STOP" if active else "RELEASE"}, timestamp=t_ns / 1e9)
+
+
+def test_on_estop_the_wheels_hold_the_speed_they_have_and_ignore_commands_until_it_is_released() -> None:
+    """Ramping from 0 to 2 rad/s over 250 ms, an ESTOP at 100 ms freezes the reference at 0.8 rad/s (the ramp's
+    value then): τ = k_p·(0.8 − Ω), no feed-forward, and a new RW_CMD changes nothing until the release."""
+    bench = WheelBench()
+    stop = E2ESender(planner_codec(), "ESTOP")
+    bench.step(0, [bench.command(0, 2.0)])
+    for t in range(TICK, 100 * MS, TICK):
+        bench.step(t)
+    torque, _ = bench.step(100 * MS, [estop(stop, 100 * MS)])
+    assert bench.rwc.estop_active and torque == pytest.approx([KP * 0.8, 0.0, 0.0], abs=1e-12)
+    torque, _ = bench.step(150 * MS, [bench.command(150 * MS, -3.0)])
+    assert torque == pytest.approx([KP * 0.8, 0.0, 0.0], abs=1e-12) and bench.rwc.ignored_in_estop == 1
+    bench.step(200 * MS, [estop(stop, 200 * MS, active=False)])
+    bench.step(205 * MS, [bench.command(205 * MS, 0.0)])
+    assert not bench.rwc.estop_active and bench.rwc.ignored_in_estop == 1  # obeyed again after the release
+
+
+def test_on_estop_the_gripper_stays_as_it_is_and_ignores_commands() -> None:
+    bench = GripperBench("a")
+    stop = E2ESender(planner_codec(), "ESTOP")
+    bench.eec.step(0, [estop(stop, 0)])
+    st = bench.status(10 * MS, [bench.command(10 * MS, "CLOSE")])
+    assert bench.gripper.commands == [] and st["State"] == OPEN and bench.eec.ignored_in_estop == 1
+    bench.eec.step(20 * MS, [estop(stop, 20 * MS, active=False)])
+    bench.status(30 * MS, [bench.command(30 * MS, "CLOSE")])
+    assert bench.gripper.commands == [True]
