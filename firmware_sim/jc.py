@@ -46,6 +46,10 @@ class JCStats:
     rejected: Counter[str] = field(default_factory=Counter)
     ignored: Counter[str] = field(default_factory=Counter)
     filtered: int = 0
+    #: frames taken that are neither a setpoint (``accepted``) nor counted above: "SYNC", "ESTOP" (a decoded
+    #: stop or release), and the commands "HOLD", "IDLE", "RESET" the JC acted on; with ``accepted``, ``rejected``,
+    #: ``ignored``, ``filtered`` and the codecs' rejections every received frame is counted exactly once
+    taken: Counter[str] = field(default_factory=Counter)
     #: (bus time [ns], from, to, cause) for every state change.
     transitions: list[tuple[int, State, State, str]] = field(default_factory=list)
     #: control ticks whose reference the joint's angle or rate limit cut (see `JointController._limited`)
@@ -138,6 +142,7 @@ class JointController:
                 if isinstance(res, Decoded):
                     sync = True
                     self.last_sync_cycle = int(res.values["CycleCounter"])
+                    self.stats.taken["SYNC"] += 1
             elif fid == estop_id:
                 self._on_estop(self._estop_codec.decode(msg))
             else:
@@ -266,9 +271,11 @@ class JointController:
             else:
                 self._staged = (q_d, v_d)
         elif mode == _HOLD:
+            self.stats.taken["HOLD"] += 1
             if state is State.OPERATIONAL:
                 self._stop()
         elif mode == _IDLE:
+            self.stats.taken["IDLE"] += 1
             if state is State.OPERATIONAL:
                 self._stop()
                 self._enter(State.PRE_OPERATIONAL, "IDLE")
@@ -302,6 +309,7 @@ class JointController:
         self.faults &= ~LATCHED
         self._events = 0
         self._e2e_run = self._setpoint_run = 0
+        self.stats.taken["RESET"] += 1
         self._stop()  # hold where the reference is (already at rest after the SAFE_HOLD stop)
         self._enter(State.PRE_OPERATIONAL, "RESET")
 
@@ -309,6 +317,7 @@ class JointController:
         if isinstance(res, Rejected):
             self.stats.rejected[f"ESTOP {res.reason.value}"] += 1
             return
+        self.stats.taken["ESTOP"] += 1
         if res.values["Active"]:
             self.estop_active = True
             self.faults |= _ESTOP

@@ -419,3 +419,32 @@ def test_zig_zag_setpoints_inside_every_limit_give_a_reference_rate_within_the_r
         rates.append(abs(b.jc.v_ref))
     assert max(rates) <= 0.5 + 1e-12
     assert b.jc.stats.reference_limited > 0  # the limit did cut the spline (the check is not vacuous)
+
+
+# --- every frame counted once ---------------------------------------------------------------------------------------
+
+def test_every_frame_the_jc_receives_is_counted_exactly_once():
+    """Accepted setpoints, rejections by reason, ignored commands, filtered IDs and the frames it took (SYNC, ESTOP,
+    HOLD, IDLE, RESET: ``stats.taken``) add up to every frame received, so a fuzz test can balance the books; before
+    ``taken``, a decoded SYNC, ESTOP, HOLD, IDLE or successful RESET was counted nowhere."""
+    b = Bench()
+    for _ in range(3):
+        b.step([])  # through BOOT (10 ms), no frame
+    bad_crc = b.cmd(0.3, 0.0)
+    bad_crc.data[0] ^= 0x5A
+    short_sync = b.sync()
+    short_sync.data, short_sync.dlc = short_sync.data[:5], 5
+    other = Codec(node="JC_B6").encode("HB_JC_B6", {"State": 1, "FaultActive": 0})
+    frames = [b.sync(), b.cmd(0.3, 0.0), b.cmd(0.3, 0.0, mode="HOLD"), b.cmd(0.3, 0.0, mode="IDLE"), bad_crc,
+              short_sync, other, b.estop.encode({"Reason": 1, "Active": "STOP"}), b.cmd(0.3, 0.0),
+              b.estop.encode({"Reason": 0, "Active": "RELEASE"}), b.cmd(0.3, 0.0, mode="RESET")]
+    for frame in frames:
+        b.step([frame])
+    st, jc = b.jc.stats, b.jc
+    assert st.taken == {"SYNC": 1, "HOLD": 1, "IDLE": 1, "ESTOP": 2, "RESET": 1}
+    assert (st.accepted, st.filtered, dict(st.ignored)) == (1, 1, {"in SAFE_HOLD": 1})
+    assert dict(jc.codec.rejections) == {"bad_crc": 1, "wrong_dlc": 1}  # the command's and the SYNC's
+    setpoint_rejections = sum(st.rejected[problem] for problem in ("rate_limit", "angle_limit", "jump"))
+    counted = (st.accepted + setpoint_rejections + st.filtered + sum(st.ignored.values()) + sum(st.taken.values())
+               + sum(jc.codec.rejections.values()) + sum(jc._estop_codec.rejections.values()))
+    assert counted == len(frames)
