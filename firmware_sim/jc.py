@@ -198,22 +198,41 @@ class JointController:
         if lo <= q <= hi and -vmax <= v <= vmax:
             return q, v, a
         self.stats.reference_limited += 1
+        return self._cut(q, v)
+
+    def _cut(self, q: float, v: float) -> tuple[float, float, float]:
+        """A reference outside the joint's limits brought inside them (see `_limited`)."""
+        lo, hi = self.config.angle_limits_rad
         if q > hi:
             return hi, min(v, 0.0), 0.0
         if q < lo:
             return lo, max(v, 0.0), 0.0
+        vmax = self.config.rate_limit_rad_s
         return q, (vmax if v > 0 else -vmax), 0.0
+
+    def _reference(self, local: int) -> tuple[float, float, float]:
+        """The reference the PID follows at ``local``: the spline's, within the joint's limits (uncounted).
+
+        Every new segment (a setpoint, a stop) starts from it and the jump check measures from it, not from the
+        raw spline: a spline that ran out past the angle limit (the reference held at the limit meanwhile) would
+        otherwise leave a stop, and after a RESET every setpoint near the joint, a jump away."""
+        q, v, a = self.segment.evaluate(local)
+        lo, hi = self.config.angle_limits_rad
+        vmax = self.config.rate_limit_rad_s
+        if lo <= q <= hi and -vmax <= v <= vmax:
+            return q, v, a
+        return self._cut(q, v)
 
     def _activate(self, q_d: float, v_d: float, now: tuple[float, float, float] | None = None) -> None:
         """Start the spline from the current reference state (``now`` if given) to (q_d, v_d) over one period."""
         local = self._local_ns
-        q0, v0, _ = now if now is not None else self.segment.evaluate(local)
+        q0, v0, _ = now if now is not None else self._reference(local)
         self.segment = HermiteSegment(local, self.config.planner_period_ns, q0, v0, q_d, v_d)
 
     def _stop(self) -> None:
         """Decelerate smoothly from the current reference to rest and hold there."""
         local = self._local_ns
-        q0, v0, _ = self.segment.evaluate(local)
+        q0, v0, _ = self._reference(local)
         self.segment = HermiteSegment.stop(local, q0, v0, self.config.stop_decel_rad_s2, self.config.period_ns)
         self._staged = None
 
@@ -257,7 +276,7 @@ class JointController:
         self._last_cmd_ns = self._local_ns  # every valid command feeds the watchdog
         if mode == _TRACK:
             q_d, v_d = values["AngleSetpoint"], values["RateSetpoint"]
-            now = self.segment.evaluate(self._local_ns)
+            now = self._reference(self._local_ns)
             problem = self._check_setpoint(q_d, v_d, now[0])
             if problem is not None:
                 self._reject_setpoint(problem)

@@ -398,6 +398,35 @@ def test_the_reference_never_leaves_the_angle_limit_when_the_planner_falls_silen
     assert b.rig.q <= top + 0.01  # the joint stops at the limit, within its tracking error
 
 
+def test_a_jc_stopped_at_its_angle_limit_takes_setpoints_back_from_it_after_a_reset():
+    """Ramp to 2π, planner silence (the watchdog stops the JC in SAFE_HOLD at the limit), RESET, then setpoints
+    leading back from where the joint stands: each is accepted. The spline had run out to 6.76 rad behind the
+    reference held at 2π; when the stop, the new segment and the jump check still started from that raw spline,
+    every such setpoint was refused as a jump (0.48 rad away) and the JC could never be brought back (found while
+    building the frame fuzz test, issue 13 item 9)."""
+    top = 2.0 * math.pi
+    b = Bench(q0=top - 0.9)
+    for _ in range(int(3.5 * 1e9 / TICK)):  # as in the test above: commands for 1.5 s, then silence
+        rx = []
+        if b.t % CYCLE == 0:
+            rx.append(b.sync())
+        if b.t % CYCLE == 40 * MS and b.t < 1.5e9:
+            q_d = top - 0.9 + 0.5 * (b.t / 1e9 + 0.46)
+            rx.append(b.cmd(min(q_d, top), 0.5 if q_d < top else 0.0))
+        b.step(rx)
+    assert b.jc.state is State.SAFE_HOLD and b.jc.q_ref == top
+    b.step([b.cmd(0.0, 0.0, mode="RESET")])
+    assert b.jc.state is State.PRE_OPERATIONAL
+    back = b.rig.q
+    for _ in range(8):  # back from the limit at -0.2 rad/s, one setpoint per cycle
+        back -= 0.05
+        b.step([b.sync(), b.cmd(back, -0.2)])
+        for _ in range(CYCLE // TICK - 1):
+            b.step([])
+    assert "jump" not in b.jc.stats.rejected
+    assert b.jc.state is State.OPERATIONAL and b.rig.q == pytest.approx(back, abs=0.02)
+
+
 def test_zig_zag_setpoints_inside_every_limit_give_a_reference_rate_within_the_rate_limit():
     """Setpoints alternating ±0.12 rad about 0.3 with rate ±0.5 rad/s (each within every limit and the jump
     check) make the cubic spline swing faster than 0.5 rad/s between them (1.69 rad/s before the limit)."""
