@@ -324,9 +324,11 @@ def test_the_e2e_example_of_the_protocol_doc_holds():
     assert crc8_j1850(bytes.fromhex("01 11 10 40 04 c6 0c 30 00")) == 0xFC
 
 
-@pytest.mark.parametrize("stamp", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("stamp", [math.nan, math.inf, -math.inf, 1e300, -1e300, 2**63 / 1e9])
 def test_a_frame_with_a_non_finite_timestamp_is_refused_and_counted(codec, stamp):
-    """Every receiver turns the timestamp into integer ns; NaN or ±inf would raise there, so the codec refuses it."""
+    """Every receiver turns the timestamp into integer ns; NaN, ±inf, or a finite stamp whose ns overflow to inf
+    (1e300 s: an OverflowError out of every node's step) would raise there, so the codec refuses anything beyond
+    an int64 nanosecond time."""
     from dualarm_hil.bus import Rejected
 
     msg = codec.encode("SYNC", {"CycleCounter": 1, "PlannerTime": 0.25}, timestamp=0.25)
@@ -337,3 +339,17 @@ def test_a_frame_with_a_non_finite_timestamp_is_refused_and_counted(codec, stamp
     assert rx.rejections == {"bad_timestamp": 1}
     msg.timestamp = 0.25
     assert not isinstance(rx.decode(msg), Rejected)  # the same frame with a finite stamp passes
+    msg.timestamp = 1.8e9
+    assert not isinstance(rx.decode(msg), Rejected)  # and with a Unix time (a real bus's clock)
+
+
+def test_a_planner_given_a_frame_stamped_1e300_s_refuses_it_and_raises_nothing():
+    """A finite but absurd stamp reached the planner's int(round(t * 1e9)) and raised OverflowError out of step."""
+    from dualarm_hil.planner.node import PlannerNode
+    from dualarm_hil.robot.params import build_robot
+
+    msg = Codec(node="GNC").encode("GNC_ATT", {"Yaw": 0.0, "Pitch": 0.0, "Roll": 0.0, "Valid": 1, "Seq": 0},
+                                   timestamp=1e300)
+    node = PlannerNode(build_robot("dual"))
+    node.step(1_000_000, [msg])
+    assert node.gnc_att is None and node.codec.rejections == {"bad_timestamp": 1}

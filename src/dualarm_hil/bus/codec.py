@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import difflib
 import functools
-import math
 import numbers
 from collections import Counter
 from collections.abc import Mapping
@@ -40,6 +39,10 @@ from dualarm_hil.bus.validate import (
 )
 
 SignalValue = float | int
+#: The largest timestamp [s] a received frame may carry: every receiver turns it into integer nanoseconds
+#: (``int(round(t * 1e9))``), which NaN, ±inf and a finite stamp beyond ~1.8e299 s (×1e9 overflows) make raise;
+#: the bound is that of an int64 nanosecond time (2**63 ns, year 2262 as a Unix time), far above any bus clock.
+MAX_TIMESTAMP_S = 2**63 / 1e9
 
 
 class EncodeError(ValueError):
@@ -360,8 +363,9 @@ class Codec:
 
     def decode(self, msg: can.Message) -> Decoded | Rejected:
         """Check and decode one received frame; a :class:`Rejected` is also counted in :attr:`rejections`."""
-        if not math.isfinite(msg.timestamp):  # every receiver turns it into a time: NaN or ±inf would raise there
-            return self._reject(Reason.BAD_TIMESTAMP, msg, None, f"timestamp {msg.timestamp!r} is not finite")
+        if not -MAX_TIMESTAMP_S < msg.timestamp < MAX_TIMESTAMP_S:  # NaN fails the comparison too
+            return self._reject(Reason.BAD_TIMESTAMP, msg, None, f"timestamp {msg.timestamp!r} is not a time "
+                                f"(finite, within ±{MAX_TIMESTAMP_S:.4g} s)")
         if msg.is_error_frame:
             return self._reject(Reason.ERROR_FRAME, msg, None, "error frame")
         if msg.is_remote_frame:
