@@ -46,6 +46,10 @@ class JCStats:
     rejected: Counter[str] = field(default_factory=Counter)
     ignored: Counter[str] = field(default_factory=Counter)
     filtered: int = 0
+    #: frames taken that are neither a setpoint (``accepted``) nor counted above: "SYNC", "ESTOP" (a decoded
+    #: stop or release), and the commands "HOLD", "IDLE", "RESET" the JC acted on; with ``accepted``, ``rejected``,
+    #: ``ignored``, ``filtered`` and the codecs' rejections every received frame is counted exactly once
+    taken: Counter[str] = field(default_factory=Counter)
     #: (bus time [ns], from, to, cause) for every state change.
     transitions: list[tuple[int, State, State, str]] = field(default_factory=list)
     #: control ticks whose reference the joint's angle or rate limit cut (see `JointController._limited`)
@@ -138,6 +142,7 @@ class JointController:
                 if isinstance(res, Decoded):
                     sync = True
                     self.last_sync_cycle = int(res.values["CycleCounter"])
+                    self.stats.taken["SYNC"] += 1
             elif fid == estop_id:
                 self._on_estop(self._estop_codec.decode(msg))
             else:
@@ -193,22 +198,41 @@ class JointController:
         if lo <= q <= hi and -vmax <= v <= vmax:
             return q, v, a
         self.stats.reference_limited += 1
+        return self._cut(q, v)
+
+    def _cut(self, q: float, v: float) -> tuple[float, float, float]:
+        """A reference outside the joint's limits brought inside them (see `_limited`)."""
+        lo, hi = self.config.angle_limits_rad
         if q > hi:
             return hi, min(v, 0.0), 0.0
         if q < lo:
             return lo, max(v, 0.0), 0.0
+        vmax = self.config.rate_limit_rad_s
         return q, (vmax if v > 0 else -vmax), 0.0
+
+    def _reference(self, local: int) -> tuple[float, float, float]:
+        """The reference the PID follows at ``local``: the spline's, within the joint's limits (uncounted).
+
+        Every new segment (a setpoint, a stop) starts from it and the jump check measures from it, not from the
+        raw spline: a spline that ran out past the angle limit (the reference held at the limit meanwhile) would
+        otherwise leave a stop, and after a RESET every setpoint near the joint, a jump away."""
+        q, v, a = self.segment.evaluate(local)
+        lo, hi = self.config.angle_limits_rad
+        vmax = self.config.rate_limit_rad_s
+        if lo <= q <= hi and -vmax <= v <= vmax:
+            return q, v, a
+        return self._cut(q, v)
 
     def _activate(self, q_d: float, v_d: float, now: tuple[float, float, float] | None = None) -> None:
         """Start the spline from the current reference state (``now`` if given) to (q_d, v_d) over one period."""
         local = self._local_ns
-        q0, v0, _ = now if now is not None else self.segment.evaluate(local)
+        q0, v0, _ = now if now is not None else self._reference(local)
         self.segment = HermiteSegment(local, self.config.planner_period_ns, q0, v0, q_d, v_d)
 
     def _stop(self) -> None:
         """Decelerate smoothly from the current reference to rest and hold there."""
         local = self._local_ns
-        q0, v0, _ = self.segment.evaluate(local)
+        q0, v0, _ = self._reference(local)
         self.segment = HermiteSegment.stop(local, q0, v0, self.config.stop_decel_rad_s2, self.config.period_ns)
         self._staged = None
 
@@ -252,7 +276,7 @@ class JointController:
         self._last_cmd_ns = self._local_ns  # every valid command feeds the watchdog
         if mode == _TRACK:
             q_d, v_d = values["AngleSetpoint"], values["RateSetpoint"]
-            now = self.segment.evaluate(self._local_ns)
+            now = self._reference(self._local_ns)
             problem = self._check_setpoint(q_d, v_d, now[0])
             if problem is not None:
                 self._reject_setpoint(problem)
@@ -266,9 +290,11 @@ class JointController:
             else:
                 self._staged = (q_d, v_d)
         elif mode == _HOLD:
+            self.stats.taken["HOLD"] += 1
             if state is State.OPERATIONAL:
                 self._stop()
         elif mode == _IDLE:
+            self.stats.taken["IDLE"] += 1
             if state is State.OPERATIONAL:
                 self._stop()
                 self._enter(State.PRE_OPERATIONAL, "IDLE")
@@ -302,6 +328,7 @@ class JointController:
         self.faults &= ~LATCHED
         self._events = 0
         self._e2e_run = self._setpoint_run = 0
+        self.stats.taken["RESET"] += 1
         self._stop()  # hold where the reference is (already at rest after the SAFE_HOLD stop)
         self._enter(State.PRE_OPERATIONAL, "RESET")
 
@@ -309,6 +336,7 @@ class JointController:
         if isinstance(res, Rejected):
             self.stats.rejected[f"ESTOP {res.reason.value}"] += 1
             return
+        self.stats.taken["ESTOP"] += 1
         if res.values["Active"]:
             self.estop_active = True
             self.faults |= _ESTOP
