@@ -95,3 +95,13 @@ def run_dask(points: Sequence[GridPoint], scheduler: str) -> Iterator[Result]:
     finally:
         client.cancel([f for f in futures if not f.done()])
         client.close()
+
+
+def run_points(points: Sequence[GridPoint], workers: int | None, scheduler: str | None) -> Iterator[Result]:
+    """Run ``points`` where a sweep or a campaign says: on the Dask cluster at ``scheduler``, else on a local pool
+    of ``workers`` processes (default: one per CPU, never more than there are points)."""
+    if not points:
+        return iter(())
+    if scheduler:
+        return run_dask(points, scheduler)
+    return run_local(points, min(workers or default_workers(), len(points)))

@@ -8,12 +8,12 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dualarm_hil.sweep.backends import Result, default_workers, run_dask, run_local
+from dualarm_hil.sweep.backends import Result, run_points
 from dualarm_hil.sweep.grid import GridPoint
 from dualarm_hil.sweep.results import CsvRows, write_json
 from dualarm_hil.sweep.rows import run_point
@@ -120,14 +120,6 @@ class CampaignOutcome:
     files: list[Path]
 
 
-def _results(valid: list[GridPoint], spec: CampaignSpec) -> Iterator[Result]:
-    if not valid:
-        return iter(())
-    if spec.scheduler:
-        return run_dask(valid, spec.scheduler)
-    return run_local(valid, min(spec.workers or default_workers(), len(valid)))
-
-
 def run_campaign(spec: CampaignSpec, out: Path, *, on_start: Callable[[int], None] | None = None,
                  on_row: Callable[[dict[str, Any]], None] | None = None,
                  command: list[str] | None = None) -> CampaignOutcome:
@@ -162,7 +154,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, on_start: Callable[[int], Non
         for p in points:
             if p.config is None:
                 take(run_point(p))
-        results = _results([p for p in points if p.config is not None], spec)
+        results = run_points([p for p in points if p.config is not None], spec.workers, spec.scheduler)
         try:
             for result in results:
                 take(result)

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dualarm_hil.sweep.backends import Result, default_workers, run_dask, run_local
+from dualarm_hil.sweep.backends import Result, run_points
 from dualarm_hil.sweep.grid import GridPoint, build_grid
 from dualarm_hil.sweep.results import CsvRows, aggregate, write_json
 from dualarm_hil.sweep.rows import run_point
@@ -45,14 +45,6 @@ class SweepOutcome:
     interrupted: bool
     wall_time_s: float
     files: list[Path]
-
-
-def _results(valid: list[GridPoint], spec: SweepSpec) -> Iterator[Result]:
-    if not valid:
-        return iter(())
-    if spec.scheduler:
-        return run_dask(valid, spec.scheduler)
-    return run_local(valid, min(spec.workers or default_workers(), len(valid)))
 
 
 def _summary_name(p: GridPoint) -> str:
@@ -96,7 +88,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, on_start: Callable[[int], None] | N
         for p in points:
             if p.config is None:
                 take(run_point(p), by_index)
-        results = _results([p for p in points if p.config is not None], spec)
+        results = run_points([p for p in points if p.config is not None], spec.workers, spec.scheduler)
         try:
             for result in results:
                 take(result, by_index)
