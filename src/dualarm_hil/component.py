@@ -83,6 +83,13 @@ def woken(wake: Wakeup | None, t_ns: int) -> bool:
     return wake is not None and wake.t_ns <= t_ns
 
 
+def work_due(jobs: Iterable[Job], wake: Wakeup | None, t_ns: int) -> tuple[str, ...]:
+    """What a declared-job component has to do at ``t_ns``: the names of its jobs due then, and of its wake-up if
+    that has come. Both executors step such a component only where this is not empty or frames wait for it."""
+    due = tuple(job.name for job in jobs_due(jobs, t_ns))
+    return due + (wake.name,) if wake is not None and woken(wake, t_ns) else due
+
+
 def jobs_due(jobs: Iterable[Job], t_ns: int) -> tuple[Job, ...]:
     """The jobs of ``jobs`` due at ``t_ns``, in declaration order (none: an idle step)."""
     return tuple(job for job in jobs if job.due(t_ns))

@@ -33,9 +33,8 @@ from dualarm_hil.component import (
     Job,
     Wakeup,
     declared_jobs,
-    jobs_due,
     wakeup_method,
-    woken,
+    work_due,
 )
 from dualarm_hil.executors.latch import Latch, SupportsLatch
 from dualarm_hil.executors.timing import JobTimes
@@ -246,12 +245,8 @@ class LockstepExecutor:
                             rx = take_rx(slot.name) if slot.can_node else []
                             due: tuple[str, ...] = ()
                             if slot.jobs:
-                                due = tuple(job.name for job in jobs_due(slot.jobs, t))
-                                wake = slot.wake
-                                if woken(wake, t):
-                                    assert wake is not None
-                                    due += (wake.name,)
-                                elif not due and not rx:
+                                due = work_due(slot.jobs, slot.wake, t)
+                                if not due and not rx:
                                     idle += 1  # nothing arrived, no job due: the step would only return
                                     continue
                             start = perf_counter_ns() if due else 0

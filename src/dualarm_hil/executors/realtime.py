@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import can
 
-from dualarm_hil.component import ComponentError, Job, Wakeup, declared_jobs, jobs_due, wakeup_method, woken
+from dualarm_hil.component import ComponentError, Job, Wakeup, declared_jobs, wakeup_method, work_due
 from dualarm_hil.executors.clock import SYSTEM_TIME, RunClock, Timebase
 from dualarm_hil.executors.timing import LoopTiming
 
@@ -266,12 +266,8 @@ class RealtimeExecutor:
                 rx = slot.take(release) if slot.can_node else []
                 jobs: tuple[str, ...] = ()
                 if slot.jobs:
-                    jobs = tuple(job.name for job in jobs_due(slot.jobs, t_ns))
-                    wake = slot.wake
-                    if woken(wake, t_ns):
-                        assert wake is not None
-                        jobs += (wake.name,)
-                    elif not jobs and not rx:  # nothing arrived, no job due: the step would only return
+                    jobs = work_due(slot.jobs, slot.wake, t_ns)
+                    if not jobs and not rx:  # nothing arrived, no job due: the step would only return
                         now = mono()
                         slot.timing.record(target, now, now)
                         idle += 1
