@@ -138,3 +138,20 @@ def test_wire_faults_need_the_bus_model() -> None:
     with pytest.raises(ValueError, match="babble acts on the wire"):
         RunConfig(bus="ideal", faults=("CAM_A:babble@1",))
     assert RunConfig(bus="ideal", faults=("CAM_A:silent@1",)).faults[0].kind == "silent"
+
+
+def test_run_with_a_fault_prints_it_and_exits_4(tmp_path, capsys) -> None:
+    import json
+
+    from dualarm_hil.cli import main
+
+    assert main(["run", "--fault", "JC_A3:silent@2", "--t-max", "8", "--json", "--no-plots",
+                 "--out", str(tmp_path)]) == 4
+    s = json.loads(capsys.readouterr().out)
+    assert s["status"] == "fault_stop" and s["faults"]["detected"][0]["node"] == "JC_A3"
+    assert s["faults"]["injected"][0]["latency_s"] <= DETECTION_BOUND_S and s["safety"]["unsafe"] is False
+    assert json.loads((tmp_path / "summary.json").read_text())["outcome"] == "fault_stop"
+    assert main(["run", "--fault", "JC_A3:silent@2", "--t-max", "8", "--no-plots", "--out", str(tmp_path)]) == 4
+    table = capsys.readouterr().out
+    assert "faults detected" in table and "JC_A3 lost at 2.29 s (0.29 s after onset)" in table
+    assert "ESTOP at 2.29 s" in table and "safe:" in table
