@@ -35,7 +35,7 @@ MS = 1_000_000
 CYCLE_S = 0.25  # PlannerConfig.cycle_ns: the paper's 4 Hz
 T_PLAN = 40 * MS  # the planning release of cycle 0 (PlannerConfig.compute_ns)
 T_SAMPLE = 5 * MS  # when the telemetry and the cameras sampled
-K_GAIN = 0.12  # VelocityGains: k_p = k_o = 0.12 /s
+K_GAIN = 0.28  # VelocityGains() default: the calibrated k_p = k_o = 0.28 /s (docs/reproduction.md)
 V_MAX, W_MAX = 0.030, np.deg2rad(5.0)  # Eq. (87): 30 mm/s, 5°/s
 THETA_DOT_MAX = np.deg2rad(5.0)  # Eq. (87): θ̇_max
 

@@ -172,8 +172,13 @@ def test_reaction_wheel_torque_turns_the_base_the_other_way():
 
 
 def test_target_drifts_at_its_constant_velocity():
-    """The free target moves at params.target.linear/angular_velocity (ω along a principal axis stays constant)."""
-    plant = Plant(build_robot("dual"))
+    """The free target moves at its linear velocity, and an angular velocity along a principal axis stays constant.
+
+    The run's ω (params.TARGET_ANGULAR_VELOCITY_DEG) is not along a principal axis, so it precesses (Euler's
+    equations); this test turns the target about its z axis instead, at 0.5°/s.
+    """
+    robot = build_robot("dual")
+    plant = Plant(robot.with_target_velocity(robot.target.linear_velocity, np.deg2rad([0.0, 0.0, 0.5])))
     tgt = plant.robot.target
     plant.advance(5000 * MS)
     r_t, A_t = plant.state.target_pose()

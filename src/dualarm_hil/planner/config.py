@@ -13,6 +13,7 @@ from dualarm_hil.planner.sspdr import DampingParams
 from dualarm_hil.planner.supervision import SupervisionConfig
 from dualarm_hil.planner.target_estimator import EstimatorParams
 from dualarm_hil.planner.velocity import VelocityGains
+from dualarm_hil.robot.params import Limits
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,8 @@ class PlannerConfig:
     gains: VelocityGains = field(default_factory=VelocityGains)
     damping: DampingParams = field(default_factory=DampingParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
-    joint_rate_limit: float = float(np.deg2rad(5.0))
+    #: θ̇_max of Eq. (87), from `dualarm_hil.robot.params.Limits` (the one source)
+    joint_rate_limit: float = Limits.joint_rate_max
     #: Θ_d stays inside the joints' angle range, the DBC's JC_CMD_*.AngleSetpoint range [-2π, 2π] (a test checks
     #: the two agree): a joint planned past it is held at it, so no command leaves the range (or fails to encode)
     angle_limit_rad: float = float(2 * np.pi)

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.robot.kinematics import cross
+from dualarm_hil.robot.params import VELOCITY_GAIN
 
 Array = NDArray[np.float64]
 
@@ -44,10 +45,13 @@ def clip_norm(v: Array, limit: float) -> Array:
 
 @dataclass(frozen=True)
 class VelocityGains:
-    """K^k of Eq. (57): proportional gains on position [1/s] and orientation [1/s] error."""
+    """K^k of Eq. (57): proportional gains on position [1/s] and orientation [1/s] error.
 
-    k_position: float = 0.12
-    k_orientation: float = 0.12
+    Both default to the calibrated K of `dualarm_hil.robot.params.VELOCITY_GAIN`, the value a run uses.
+    """
+
+    k_position: float = VELOCITY_GAIN
+    k_orientation: float = VELOCITY_GAIN
 
 
 def plan_ee_velocity(

@@ -120,6 +120,8 @@ class Limits:
     omega_max: float = np.deg2rad(5.0)
     capture_position: float = 0.020
     capture_angle: float = np.deg2rad(2.0)
+    #: θ̇_max of Eq. (87): the planner's joint-rate limit (`PlannerConfig.joint_rate_limit` defaults to it)
+    joint_rate_max: float = float(np.deg2rad(5.0))
 
 
 @dataclass(frozen=True)
@@ -234,9 +236,17 @@ WHEEL_TORQUE_LIMIT = 2.0  # N·m, not in the paper
 
 TARGET_POSITION = np.array([2.1480, 0.30, 0.0])
 HANDLE_POSITIONS = {"a": np.array([2.1480, 0.30, 0.4]), "b": np.array([2.1480, 0.30, -0.4])}
-#: Eq. (86) is missing from the paper: a moderate drift away from the base (+x), see docs/robot-model.md.
-TARGET_LINEAR_VELOCITY = np.array([0.010, 0.004, 0.0])
-TARGET_ANGULAR_VELOCITY = np.deg2rad(np.array([0.0, 0.0, 0.5]))
+#: Eq. (86) is missing from the paper: our target drift, moving away from the base (+x) [m/s] and its angular
+#: velocity [°/s] (docs/reproduction.md says why these values). The one source: `RunConfig` and `build_robot`
+#: both take them from here.
+TARGET_LINEAR_VELOCITY = (0.015, 0.005, 0.005)
+TARGET_ANGULAR_VELOCITY_DEG = (0.5, -0.5, 1.0)
+
+# ---- Planner gain (not in the paper) ----------------------------------------------------------------------
+
+#: K of Eq. (57), k_p = k_o [1/s]: the one value fitted, on case A's capture time of 22.5 s
+#: (docs/reproduction.md). `VelocityGains` and `RunConfig` default to it.
+VELOCITY_GAIN = 0.28
 TARGET_MASS = 300.0  # not in the paper
 TARGET_INERTIA = np.diag([60.0, 55.0, 50.0])  # not in the paper
 
@@ -289,8 +299,8 @@ def build_robot(case: Case = "dual", *, balance_arm: BalanceArm = "half-turn") -
         handle_euler_zyx_rad={"a": zero3.copy(), "b": zero3.copy()},
         mass=TARGET_MASS,
         inertia=TARGET_INERTIA.copy(),
-        linear_velocity=TARGET_LINEAR_VELOCITY.copy(),
-        angular_velocity=TARGET_ANGULAR_VELOCITY.copy(),
+        linear_velocity=np.array(TARGET_LINEAR_VELOCITY, float),
+        angular_velocity=np.deg2rad(np.array(TARGET_ANGULAR_VELOCITY_DEG, float)),
     )
     return Robot(
         case=case,

@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dualarm_hil.robot.params import TARGET_ANGULAR_VELOCITY_DEG, TARGET_LINEAR_VELOCITY, VELOCITY_GAIN
 from dualarm_hil.system.fault_spec import FaultSpec, parse_fault
 
 Case = Literal["dual", "balance"]
@@ -20,9 +21,9 @@ MAX_DRIFT_PPM = 1e5
 #: Alive-counter tolerance range of the E2E receivers (dualarm_hil.bus.e2e.E2EReceiver: 1..14).
 COUNTER_TOLERANCE_RANGE = (1, 14)
 
-#: Eq. (86) is missing from the paper: our target drift (docs/reproduction.md says why these values).
-DEFAULT_TARGET_VELOCITY = (0.015, 0.005, 0.005)
-DEFAULT_TARGET_ANGULAR_VELOCITY_DEG = (0.5, -0.5, 1.0)
+#: Eq. (86) is missing from the paper: our target drift, held in `dualarm_hil.robot.params` (the one source).
+DEFAULT_TARGET_VELOCITY = TARGET_LINEAR_VELOCITY
+DEFAULT_TARGET_ANGULAR_VELOCITY_DEG = TARGET_ANGULAR_VELOCITY_DEG
 
 
 @dataclass(frozen=True)
@@ -34,8 +35,8 @@ class RunConfig:
     t_max_s: float = 60.0
     target_velocity: tuple[float, float, float] = DEFAULT_TARGET_VELOCITY
     target_angular_velocity_deg: tuple[float, float, float] = DEFAULT_TARGET_ANGULAR_VELOCITY_DEG
-    k_position: float = 0.28
-    k_orientation: float = 0.28
+    k_position: float = VELOCITY_GAIN
+    k_orientation: float = VELOCITY_GAIN
     method: Literal["decomposed", "gjm"] = "decomposed"
     balance_law: Literal["eq77", "eq78"] = "eq77"
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
