@@ -43,6 +43,17 @@ def test_capture_times_are_pinned_to_the_planner_cycle(runs):
 
 
 @pytest.mark.slow
+def test_arm_b_decides_case_dual_capture_time_and_arm_a_is_in_its_box_first(runs):
+    # regression pins: arm-a is in its box at the same 15.04 s as case B's arm-a, arm-b's larger initial
+    # attitude error keeps it out until 22.54 s (docs/reproduction.md)
+    dual, balance = runs["dual"][0].summary["capture_analysis"], runs["balance"][0].summary["capture_analysis"]
+    assert dual["critical_arm"] == "b" and balance["critical_arm"] == "a"
+    assert dual["in_box_time_by_arm_s"]["a"] == pytest.approx(15.04, abs=CYCLE_S)
+    assert dual["in_box_time_by_arm_s"]["b"] == pytest.approx(22.54, abs=CYCLE_S)
+    assert balance["in_box_time_by_arm_s"] == {"a": pytest.approx(15.04, abs=CYCLE_S)}
+
+
+@pytest.mark.slow
 def test_case_dual_disturbs_the_free_floating_base_as_pinned(runs):
     s = runs["dual"][0].summary
     att = np.array(s["base_attitude_change_deg"])

@@ -73,6 +73,17 @@ def bus_errors_line(section: dict[str, Any]) -> str:
     return text if section.get("modelled") else f"{text} (counters not measured)"
 
 
+def capture_analysis_rows(summary: dict[str, Any]) -> list[tuple[str, str]]:
+    """The row that says what decided the capture time: each arm's time into its box, and the critical arm."""
+    ca = summary.get("capture_analysis")
+    if not ca or not ca["in_box_time_by_arm_s"]:
+        return []
+    times = ", ".join(f"arm-{k} {'never' if t is None else f'{t:.2f}'}"
+                      for k, t in ca["in_box_time_by_arm_s"].items())
+    critical = f"   (critical: arm-{ca['critical_arm']})" if ca["critical_arm"] else ""
+    return [("first in capture box [s]", times + critical)]
+
+
 def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
     """The human-readable summary table of a run."""
     from rich.markup import escape
@@ -88,6 +99,7 @@ def print_summary(summary: dict[str, Any], out: Path | None, console) -> None:
                  and set(cap) != set(summary.get("config", {}).get("mission_arms", ())) else "[red]no[/red]"))
     by_arm = "   (" + ", ".join(f"arm-{k} {v:.2f}" for k, v in cap.items()) + ")" if cap else ""
     rows.append(("capture time [s]", _fmt(summary["capture_time_s"]) + by_arm))
+    rows += capture_analysis_rows(summary)
     rtf = summary["real_time_factor"]
     rows.append(("simulated / wall [s]", f"{summary['sim_time_s']:.2f} / {summary['wall_time_s']:.2f}"
                  + (f"   (×{rtf:.1f} real time)" if rtf else "")))

@@ -77,6 +77,8 @@ class PlannerStats:
     max_age_ms: dict[str, float] = field(default_factory=dict)
     sigma_min: dict[str, float] = field(default_factory=dict)
     capture_ns: dict[str, int] = field(default_factory=dict)
+    #: per arm, the time of the first plan that found it inside its capture box (Step 3)
+    in_box_ns: dict[str, int] = field(default_factory=dict)
     rate_limited: Counter = field(default_factory=Counter)
     resets: Counter = field(default_factory=Counter)
     last_errors: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -374,6 +376,8 @@ class PlannerNode(NodeBase):
         st = self.stats
         for k, arm in plan.arms.items():
             st.last_errors[k] = (arm.e_p, arm.e_o)
+            if arm.in_box:
+                st.in_box_ns.setdefault(k, t_ns)
         for k, (s_arm, s_wrist) in plan.sigma_min.items():
             st.sigma_min[k] = min(st.sigma_min.get(k, np.inf), s_arm, s_wrist)
         for k in plan.rate_limited:

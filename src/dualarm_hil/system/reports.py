@@ -21,7 +21,8 @@ def jc_report(jc: Any) -> dict[str, Any]:
 def planner_report(planner: Any) -> dict[str, Any]:
     """The planner: captures, cycles and plans, input freshness, conditioning, errors, resets, rejections."""
     ps = planner.stats
-    return {"captured_ns": dict(planner.captured), "done": bool(planner.done), "cycles": ps.cycles,
+    return {"captured_ns": dict(planner.captured), "in_box_ns": dict(ps.in_box_ns), "done": bool(planner.done),
+            "cycles": ps.cycles,
             "planned": ps.planned, "prepared_used": ps.prepared_used,
             "estimates_prepared_used": ps.estimates_prepared_used, "stale_inputs": dict(ps.stale),
             "missing_inputs": dict(ps.missing),

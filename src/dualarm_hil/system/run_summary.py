@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from dualarm_hil.robot.params import mission_arms
 from dualarm_hil.system.bus_errors import unmodelled_bus_errors
+from dualarm_hil.system.capture_analysis import capture_analysis
 from dualarm_hil.system.fault_summary import fault_sections
 from dualarm_hil.system.recorder import COLUMNS
 from dualarm_hil.system.summary import base_disturbance, momentum_drift, wheel_torque_range
@@ -38,6 +39,7 @@ class RunSummary(TypedDict, total=False):
     captured: bool
     capture_time_s: float | None
     capture_time_by_arm_s: dict[str, float]
+    capture_analysis: dict[str, Any]
     true_pose_at_close: dict[str, Any]
     captured_in_box: bool
     sim_time_s: float
@@ -129,6 +131,7 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         "captured": captured,
         "capture_time_s": capture_time,
         "capture_time_by_arm_s": captures,
+        "capture_analysis": capture_analysis(planner, cfg.case),
         "true_pose_at_close": true_pose_at_close,
         "captured_in_box": captured and bool(true_pose_at_close)
         and all(c["in_box"] for c in true_pose_at_close.values()),
