@@ -31,6 +31,8 @@ MAX_OMEGA_DEG_S = 360.0
 MAX_PACE = 1e6
 
 gain = number(0.0, MAX_GAIN, low_open=True, unit="1/s")
+#: Upper bounds of --startup-ramp [s] and --wheel-torque-limit [N·m]
+MAX_RAMP_S, MAX_WHEEL_TORQUE_NM = 60.0, 100.0
 latency_ms = number(0.0, MAX_LATENCY_MS, unit="ms")
 microseconds = number(0.0, MAX_US, unit="µs")
 
@@ -118,6 +120,13 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--capture-policy", choices=("together", "each"), default=d.capture_policy,
                    help="case dual: close both grippers in the first cycle both arms are in their boxes, or each "
                         "as soon as it is [%(default)s]")
+    g.add_argument("--startup-ramp", type=number(0.0, MAX_RAMP_S, unit="s"), default=d.startup_ramp_s,
+                   metavar="S", help="beyond the paper: the planned joint rates rise linearly to their full value "
+                                     "over S seconds from the first plan, [0, 60] s; 0: as planned "
+                                     "(docs/planner.md) [%(default)s]")
+    g.add_argument("--wheel-torque-limit", type=number(0.0, MAX_WHEEL_TORQUE_NM, low_open=True, unit="N·m"),
+                   default=d.wheel_torque_limit_nm, metavar="NM",
+                   help="reaction-wheel motor torque limit, (0, 100] N·m (not in the paper) [%(default)s]")
     g = p.add_argument_group("schedule and latency")
     g.add_argument("--cycle-hz", type=number(0.0, MAX_CYCLE_HZ, low_open=True, unit="Hz"), default=d.cycle_hz,
                    metavar="HZ", help="planner cycle rate, (0, 1000] Hz, a period of whole ms [%(default)s]")
@@ -195,7 +204,9 @@ def config_from_args(args: argparse.Namespace):
         return RunConfig(case=args.case, seed=args.seed, t_max_s=args.t_max, target_velocity=args.target_velocity,
                          target_angular_velocity_deg=args.target_omega, k_position=args.k_position,
                          k_orientation=args.k_orientation, method=args.method, balance_law=args.balance_law,
-                         balance_arm=args.balance_arm, capture_policy=args.capture_policy, cycle_hz=args.cycle_hz,
+                         balance_arm=args.balance_arm, capture_policy=args.capture_policy,
+                         startup_ramp_s=args.startup_ramp,
+                         wheel_torque_limit_nm=args.wheel_torque_limit, cycle_hz=args.cycle_hz,
                          compute_ms=args.compute_ms, camera_latency_ms=args.camera_latency_ms,
                          gnc_latency_ms=args.gnc_latency_ms, activation=args.activation,
                          compensate_latency=args.compensate_latency, **bus_options(args), **fault_options(args))

@@ -35,6 +35,9 @@ class PlannerConfig:
     #: the two agree): a joint planned past it is held at it, so no command leaves the range (or fails to encode)
     angle_limit_rad: float = float(2 * np.pi)
     stale_after_cycles: float = 1.5
+    #: Beyond the paper: the planned rates rise linearly to their full value over this long after the first
+    #: plan [s] (`rate_shaping`); 0 commands them as planned from the first plan on.
+    startup_ramp_s: float = 0.0
     #: Beyond the paper: plan for the middle of the interval each command acts over (docs/planner.md).
     compensate_latency: bool = False
     #: "together": in case dual the grippers close in the first cycle that finds every open arm in its capture
@@ -56,6 +59,8 @@ class PlannerConfig:
             raise ValueError(f"capture_policy must be 'together' or 'each', got {self.capture_policy!r}")
         if self.fault_reaction not in REACTIONS:
             raise ValueError(f"fault_reaction must be one of {', '.join(REACTIONS)}; got {self.fault_reaction!r}")
+        if not (np.isfinite(self.startup_ramp_s) and self.startup_ramp_s >= 0):
+            raise ValueError(f"startup_ramp_s must be >= 0, got {self.startup_ramp_s!r}")
         if self.balance_law not in ("eq77", "eq78"):
             raise ValueError(f"balance_law must be 'eq77' or 'eq78', got {self.balance_law!r}")
         if self.cycle_ns <= 0 or self.tick_ns <= 0 or self.cycle_ns % self.tick_ns:

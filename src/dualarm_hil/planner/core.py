@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from dualarm_hil.planner.config import PlannerConfig
 from dualarm_hil.planner.inverse import SolveStats, wheel_speeds
 from dualarm_hil.planner.joint_rates import ARM_JOINTS, Factor, Solve, limited_rates, rate_factor, solve_rates
+from dualarm_hil.planner.rate_shaping import startup_shaped
 from dualarm_hil.planner.target_estimator import EstimatorParams, HandleEstimator
 from dualarm_hil.planner.velocity import in_capture_box, orientation_error, plan_ee_velocity, pose_errors
 from dualarm_hil.robot.kinematics import ArmFK, RobotFK, jacobian_manipulator, robot_fk, translated
@@ -79,6 +80,8 @@ class PlanState:
     estimators: dict[str, HandleEstimator]
     #: arm -> the plan time its gripper was commanded closed
     captured: dict[str, int]
+    #: the first plan's time (None before it): the start-up ramp counts from it
+    started_ns: int | None = None
 
     @classmethod
     def initial(cls, params: EstimatorParams) -> PlanState:
@@ -308,6 +311,8 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
     # Step 7: joint rates, within the joint-rate limit (orientation yields first, then everything)
     solve_stats = SolveStats()
     d, limited = limited_rates(prepared.factor, fk, xdot, solve_stats, config.joint_rate_limit, solve)
+    started_ns = inputs.t_ns if state.started_ns is None else state.started_ns
+    d = startup_shaped(d, inputs.t_ns, started_ns, config.cycle_ns, config.startup_ramp_s)  # beyond the paper
     for k, sl in ARM_JOINTS:
         if (config.case == "dual" and k in captured) or k in held:
             d[sl] = 0.0  # a closed gripper holds, and a held arm stops: this arm's joints stop
@@ -333,6 +338,6 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
     if config.case == "balance":  # Eq. (80) at the next sample time's configuration
         wheels = wheel_speeds(robot, robot_fk(robot, fk.r0, inputs.A0, theta_d), d)
     ee_velocities = {k: arms[k].xdot if k in arms else np.zeros(6) for k in ARMS}
-    new_state = PlanState(theta_d, d, prepared.r_g, history, estimators, captured)
+    new_state = PlanState(theta_d, d, prepared.r_g, history, estimators, captured, started_ns)
     return Plan(new_state, tuple(modes), theta_d, d, close, wheels, arms, ee_velocities, limited, resets,
                 solve_stats.sigma_min, adopted)

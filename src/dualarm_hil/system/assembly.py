@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,6 +26,8 @@ MS = 1_000_000
 def robot_for(cfg: RunConfig) -> Robot:
     """The robot of the run's case, with the run's target velocity."""
     robot = build_robot(cfg.case, balance_arm=cfg.balance_arm)
+    if cfg.wheel_torque_limit_nm != robot.wheel_torque_limit_nm:
+        robot = replace(robot, wheel_torque_limit_nm=float(cfg.wheel_torque_limit_nm))
     return robot.with_target_velocity(np.array(cfg.target_velocity), np.deg2rad(cfg.target_angular_velocity_deg))
 
 
@@ -88,6 +90,7 @@ def build_system(cfg: RunConfig) -> System:
                          compute_ns=int(round(cfg.compute_ms * MS)),
                          gains=VelocityGains(cfg.k_position, cfg.k_orientation),
                          compensate_latency=cfg.compensate_latency, capture_policy=cfg.capture_policy,
+                         startup_ramp_s=cfg.startup_ramp_s,
                          recover_safe_hold=cfg.recover_safe_hold,
                          supervision=supervision_config(cfg),
                          fault_reaction=cfg.fault_reaction)

@@ -7,7 +7,12 @@ from typing import Any, Literal
 
 import numpy as np
 
-from dualarm_hil.robot.params import TARGET_ANGULAR_VELOCITY_DEG, TARGET_LINEAR_VELOCITY, VELOCITY_GAIN
+from dualarm_hil.robot.params import (
+    TARGET_ANGULAR_VELOCITY_DEG,
+    TARGET_LINEAR_VELOCITY,
+    VELOCITY_GAIN,
+    WHEEL_TORQUE_LIMIT,
+)
 from dualarm_hil.system.fault_spec import FaultSpec, parse_fault
 
 Case = Literal["dual", "balance"]
@@ -41,6 +46,11 @@ class RunConfig:
     balance_law: Literal["eq77", "eq78"] = "eq77"
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
     capture_policy: Literal["together", "each"] = "together"
+    #: Beyond the paper: the planned joint rates rise linearly to their full value over this long [s] after
+    #: the first plan; 0: as planned (`dualarm_hil.planner.rate_shaping`, docs/planner.md).
+    startup_ramp_s: float = 0.0
+    #: The reaction wheels' motor torque limit [N·m] (not in the paper).
+    wheel_torque_limit_nm: float = WHEEL_TORQUE_LIMIT
     cycle_hz: float = 4.0
     compute_ms: float = 40.0
     camera_latency_ms: float = 20.0
@@ -99,12 +109,12 @@ class RunConfig:
                 problems.append(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
         if not self.t_max_s > 0:
             problems.append(f"t_max_s must be > 0, got {self.t_max_s!r}")
-        for name in ("k_position", "k_orientation", "cycle_hz", "record_hz"):
+        for name in ("k_position", "k_orientation", "cycle_hz", "record_hz", "wheel_torque_limit_nm"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("compute_ms", "camera_latency_ms", "gnc_latency_ms", "channel_latency_us",
                      "camera_position_noise_m", "camera_angle_noise_deg", "star_sensor_noise_deg",
-                     "gyro_noise_rad_s", "telemetry_stream_hz"):
+                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("target_velocity", "target_angular_velocity_deg"):
