@@ -51,6 +51,7 @@ class RunSummary(TypedDict, total=False):
     max_base_attitude_deviation_deg: float | None
     rw_torque_nm: list[float] | None
     rw_torque_sampled_nm: list[float] | None
+    rw_torque_sampled_to_capture_nm: list[float] | None
     momentum_drift: dict[str, float | None]
     frames: dict[str, Any]
     bus_errors: dict[str, Any]
@@ -141,6 +142,8 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         **base_disturbance(table, capture_time),  # type: ignore[typeddict-item]
         "rw_torque_nm": None if cfg.case != "balance" or not rwc else [rwc["torque_min"], rwc["torque_max"]],
         "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
+        "rw_torque_sampled_to_capture_nm": None if capture_time is None
+        else wheel_torque_range(table, cfg.case, until_s=capture_time),
         "momentum_drift": momentum_drift(table),
         "frames": {"sent": frames_sent, "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
                    "lost": lost, "bus_off": bus_off},

@@ -53,11 +53,16 @@ def momentum_drift(table: Array) -> dict[str, float | None]:
             "angular": float(np.linalg.norm(L - L[0], axis=1).max())}
 
 
-def wheel_torque_range(table: Array, case: str) -> list[float] | None:
-    """[min, max] of the three wheel torques in case balance, None in case dual (the wheels are idle)."""
+def wheel_torque_range(table: Array, case: str, until_s: float | None = None) -> list[float] | None:
+    """[min, max] of the three wheel torques in case balance, None in case dual (the wheels are idle); with
+    ``until_s`` only the samples before that time (None when there are none)."""
     if case != "balance" or len(table) == 0:
         return None
     tau = cols(table, ["wheel_torque_x_nm", "wheel_torque_y_nm", "wheel_torque_z_nm"])
+    if until_s is not None:
+        tau = tau[cols(table, ["t_s"])[:, 0] < until_s]
+        if len(tau) == 0:
+            return None
     return [float(tau.min()), float(tau.max())]
 
 
