@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from dualarm_hil.robot.params import mission_arms
 from dualarm_hil.system.bus_errors import unmodelled_bus_errors
+from dualarm_hil.system.capture_analysis import capture_analysis
 from dualarm_hil.system.fault_summary import fault_sections
 from dualarm_hil.system.recorder import COLUMNS
 from dualarm_hil.system.summary import base_disturbance, momentum_drift, wheel_torque_range
@@ -38,6 +39,7 @@ class RunSummary(TypedDict, total=False):
     captured: bool
     capture_time_s: float | None
     capture_time_by_arm_s: dict[str, float]
+    capture_analysis: dict[str, Any]
     true_pose_at_close: dict[str, Any]
     captured_in_box: bool
     sim_time_s: float
@@ -49,6 +51,7 @@ class RunSummary(TypedDict, total=False):
     max_base_attitude_deviation_deg: float | None
     rw_torque_nm: list[float] | None
     rw_torque_sampled_nm: list[float] | None
+    rw_torque_sampled_to_capture_nm: list[float] | None
     momentum_drift: dict[str, float | None]
     frames: dict[str, Any]
     bus_errors: dict[str, Any]
@@ -129,6 +132,7 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         "captured": captured,
         "capture_time_s": capture_time,
         "capture_time_by_arm_s": captures,
+        "capture_analysis": capture_analysis(planner, cfg.case),
         "true_pose_at_close": true_pose_at_close,
         "captured_in_box": captured and bool(true_pose_at_close)
         and all(c["in_box"] for c in true_pose_at_close.values()),
@@ -138,6 +142,8 @@ def build_summary(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, t
         **base_disturbance(table, capture_time),  # type: ignore[typeddict-item]
         "rw_torque_nm": None if cfg.case != "balance" or not rwc else [rwc["torque_min"], rwc["torque_max"]],
         "rw_torque_sampled_nm": wheel_torque_range(table, cfg.case),
+        "rw_torque_sampled_to_capture_nm": None if capture_time is None
+        else wheel_torque_range(table, cfg.case, until_s=capture_time),
         "momentum_drift": momentum_drift(table),
         "frames": {"sent": frames_sent, "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
                    "lost": lost, "bus_off": bus_off},
