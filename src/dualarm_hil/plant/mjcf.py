@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from dualarm_hil.plant import visuals
 from dualarm_hil.plant.settings import PlantSettings
 from dualarm_hil.robot.params import ARMS, Robot
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx
@@ -85,10 +86,6 @@ def _sub(parent: ET.Element, tag: str, **attrs: str) -> ET.Element:
     return ET.SubElement(parent, tag, {k: v for k, v in attrs.items()})
 
 
-def _visual(parent: ET.Element, **attrs: str) -> None:
-    _sub(parent, "geom", contype="0", conaffinity="0", group="1", **attrs)
-
-
 def build_mjcf(robot: Robot, settings: PlantSettings | None = None) -> str:
     """The plant as MJCF text: free base with wheels and two arms, the free target with two handles."""
     settings = settings or PlantSettings()
@@ -107,7 +104,8 @@ def build_mjcf(robot: Robot, settings: PlantSettings | None = None) -> str:
     m_base, I_base = base_body_mass_and_inertia(robot)
     _sub(base, "inertial", pos="0 0 0", mass=repr(m_base), fullinertia=_fullinertia(I_base))
     if settings.visual_geoms:
-        _visual(base, type="box", size="0.5 0.5 0.65", rgba="0.8 0.7 0.3 0.6")
+        visuals.add_scene(root, world)
+        visuals.add_base(base, _num)
 
     for j, axis in enumerate(WHEEL_AXES):
         wheel = _sub(base, "body", name=wheel_name(axis), pos="0 0 0")
@@ -115,6 +113,8 @@ def build_mjcf(robot: Robot, settings: PlantSettings | None = None) -> str:
         _sub(wheel, "joint", name=wheel_name(axis), type="hinge", axis=_num(unit))
         _sub(wheel, "inertial", pos="0 0 0", mass=repr(robot.wheel_mass),
              diaginertia=_num(np.diag(wheel_inertia(robot, j))))
+        if settings.visual_geoms:
+            visuals.add_wheel(wheel, unit, _num)
 
     for k in ARMS:
         arm = robot.arms[k]
@@ -128,28 +128,26 @@ def build_mjcf(robot: Robot, settings: PlantSettings | None = None) -> str:
                  armature=repr(drive.armature), damping=repr(drive.damping_nms))
             _sub(body, "inertial", pos=_num(link.a), mass=repr(link.mass), fullinertia=_fullinertia(link.inertia))
             if settings.visual_geoms:
-                _visual(body, type="capsule", size="0.04", fromto=_num(np.concatenate([np.zeros(3), link.a])),
-                        rgba="0.6 0.6 0.7 1")
-                _visual(body, type="capsule", size="0.035", fromto=_num(np.concatenate([link.a, link.a + link.b])),
-                        rgba="0.5 0.5 0.6 1")
+                visuals.add_link(body, link.a, link.b, arm.joint_axes[i], k, _num)
             parent = body
             pos = link.a + link.b
         _sub(parent, "site", name=ee_site(k), pos=_num(pos), quat=_quat(arm.ee_rotation), size="0.02")
+        if settings.visual_geoms:
+            visuals.add_end_effector(parent, k, _num(pos), _quat(arm.ee_rotation))
 
     tgt = robot.target
     A_t = matrix_from_euler_zyx(tgt.euler_zyx_rad)
     target = _sub(world, "body", name=TARGET_BODY, pos=_num(tgt.position), quat=_quat(A_t))
     _sub(target, "freejoint", name=TARGET_BODY, align="false")
     _sub(target, "inertial", pos="0 0 0", mass=repr(tgt.mass), fullinertia=_fullinertia(tgt.inertia))
-    if settings.visual_geoms:
-        _visual(target, type="box", size="0.25 0.25 0.3", rgba="0.3 0.5 0.8 0.6")
+    handles: dict[str, tuple[Array, str]] = {}
     for k in ARMS:
         A_h = matrix_from_euler_zyx(tgt.handle_euler_zyx_rad[k])
         _sub(target, "site", name=handle_site(k), pos=_num(A_t.T @ (tgt.handle_positions[k] - tgt.position)),
              quat=_quat(A_t.T @ A_h), size="0.02")
-        if settings.visual_geoms:
-            _visual(target, type="cylinder", size="0.015 0.05", rgba="0.9 0.2 0.2 1",
-                    pos=_num(A_t.T @ (tgt.handle_positions[k] - tgt.position)), quat=_quat(A_t.T @ A_h))
+        handles[k] = (A_t.T @ (tgt.handle_positions[k] - tgt.position), _quat(A_t.T @ A_h))
+    if settings.visual_geoms:
+        visuals.add_target(target, handles, robot.limits.capture_position, _num)
 
     equality = _sub(root, "equality")
     for k in ARMS:
