@@ -29,6 +29,8 @@ COLUMNS: tuple[str, ...] = (
     "wheel_x_rad_s", "wheel_y_rad_s", "wheel_z_rad_s",
     "wheel_torque_x_nm", "wheel_torque_y_nm", "wheel_torque_z_nm",
     "P_x", "P_y", "P_z", "L_x", "L_y", "L_z",
+    # last, so that the columns before keep their places: the target's pose, for the pictures (dualarm_hil.render)
+    "target_x_m", "target_y_m", "target_z_m", "target_yaw_deg", "target_pitch_deg", "target_roll_deg",
 )
 
 
@@ -59,6 +61,8 @@ class Recorder:
         row += list(p.wheel_speeds()) + list(force[list(p.index.wheel_actuators)])
         P, L = p.momentum(include_target=True)
         row += list(P) + list(L)
+        r_t, A_t = p.state.target_pose()
+        row += [*r_t, *np.rad2deg(euler_zyx_from_matrix(A_t))]
         return np.array(row, dtype=float)
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
