@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, str] = {
     "dashboard": "dashboard",
     "sweep": "sweep",
     "faults": "faults",
+    "render": "render",
 }
 
 

@@ -173,6 +173,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="run folder, a folder or a new path under a writable folder (default: "
                         "runs/<case>-seed<N>-<time>)")
     g.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    g.add_argument("--no-render", action="store_true",
+                   help="skip the pictures (initial.png, final.png, capture.gif; docs/run-output.md)")
     g.add_argument("--dashboard", action="store_true",
                    help="show the live joint-state dashboard of the bus while the run goes (docs/dashboard.md)")
     g.add_argument("--pace", type=number(0.0, MAX_PACE, low_open=True), default=None, metavar="X",
@@ -280,7 +282,8 @@ def run(args: argparse.Namespace) -> int:
                 pace.wait_for(t)
 
             with sigterm_interrupts():
-                result = run_capture(cfg, out_dir=out, plots=not args.no_plots, progress=progress,
+                result = run_capture(cfg, out_dir=out, plots=not args.no_plots, render=not args.no_render,
+                                     progress=progress,
                                      listeners=[dash.listener] if dash is not None else [])
     finally:
         if dash is not None:

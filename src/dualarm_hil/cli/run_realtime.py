@@ -193,7 +193,8 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
                                       bus_kwargs=dict(args.bus_kwargs) if args.bus_kwargs else None,
                                       can_config=args.can_config, time_scale=args.time_scale, out_dir=out,
                                       layout=args.layout, blf=args.blf, rt_priority=args.rt_priority,
-                                      exclude=_external(args.external), plots=not args.no_plots, probe=args.probe)
+                                      exclude=_external(args.external), plots=not args.no_plots,
+                                      render=not args.no_render, probe=args.probe)
             result = run_realtime(cfg, options, progress=lambda t, _tot: bar.update(task, completed=t),
                                   say=lambda line: err.print(line, markup=False, highlight=False),
                                   listeners=[dash.listener] if dash is not None else [])

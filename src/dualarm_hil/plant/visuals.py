@@ -57,8 +57,8 @@ def add_scene(root: ET.Element, world: ET.Element) -> None:
     ET.SubElement(vis, "headlight", ambient="0.35 0.35 0.35", diffuse="0.45 0.45 0.45", specular="0.1 0.1 0.1")
     ET.SubElement(vis, "quality", shadowsize="0")
     asset = ET.SubElement(root, "asset")
-    ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient", rgb1="0.42 0.46 0.52",
-                  rgb2="0.10 0.11 0.14", width="64", height="64")
+    ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient", rgb1="0.32 0.40 0.58",
+                  rgb2="0.04 0.05 0.10", width="64", height="64")
     ET.SubElement(world, "light", name="sun", directional="true", pos="0 -3 4", dir="0.2 0.6 -0.8",
                   diffuse="0.7 0.7 0.7", castshadow="false")
     centre = np.array([1.1, 0.15, 0.0])

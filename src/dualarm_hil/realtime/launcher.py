@@ -292,7 +292,8 @@ class RealtimeOptions:
     loops SCHED_FIFO from `DEFAULT_RT_PRIORITY` where permitted (else normal scheduling), ``None``/``"off"`` normal
     scheduling, an int that base priority (refused with the reason if not permitted). ``probe`` pins a sleeper
     above every loop on each CPU (`dualarm_hil.realtime.diagnostics.probe`; needs SCHED_FIFO) and judges the
-    targets outside its holds too (``timing.host_holds``).
+    targets outside its holds too (``timing.host_holds``). ``plots``/``render``: the run folder's plots and
+    pictures (docs/run-output.md).
     """
 
     bus: BusSpec | None = None
@@ -307,6 +308,7 @@ class RealtimeOptions:
     blf: bool = False
     rt_priority: int | str | None = "auto"
     plots: bool = True
+    render: bool = False
     exclude: Sequence[str] = ()
     jc_offset_us: float = JC_OFFSET_NS / 1e3
     startup_timeout_s: float = 300.0
@@ -448,7 +450,7 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
     if "PLANNER" not in nodes_of(reports) and logger is not None and epoch is not None and run.clock is not None:
         _captures_from_bus(summary, logger, run.clock, cfg, table)
     result = RealtimeResult(summary, table, out)
-    result.files = write_run_folder(out, summary, table, plots=o.plots)
+    result.files = write_run_folder(out, summary, table, plots=o.plots, render=o.render)
     return result
 
 

@@ -69,8 +69,9 @@ def make_channel(cfg: RunConfig, log_path: Path | None, rng: np.random.Generator
 
 
 def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: ProgressFn | None = None,
-                plots: bool = True, listeners: Sequence[can.Listener] = ()) -> RunResult:
-    """Run one capture; with ``out_dir`` write summary.json, trajectories.csv, bus.log and the plots.
+                plots: bool = True, render: bool = False, listeners: Sequence[can.Listener] = ()) -> RunResult:
+    """Run one capture; with ``out_dir`` write summary.json, trajectories.csv, bus.log, the plots and with
+    ``render`` the pictures (`dualarm-hil run` renders unless --no-render; they come after the run's clock).
 
     ``listeners`` receive every frame on the bus as it is delivered, stamped with virtual time (``run
     --dashboard`` passes the dashboard's).
@@ -137,5 +138,5 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     summary["jobs"] = job_summary(ex.job_stats())
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:
-        result.files = write_run_folder(out_dir, summary, table, plots=plots)
+        result.files = write_run_folder(out_dir, summary, table, plots=plots, render=render)
     return result

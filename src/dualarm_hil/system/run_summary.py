@@ -9,6 +9,7 @@ ended come from the executor. The result is the `--json` object of `dualarm-hil 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any, TypedDict
 
@@ -184,12 +185,15 @@ def summary_json(summary: RunSummary | dict[str, Any]) -> str:
 
 
 def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Array, *,
-                     plots: bool = True) -> list[Path]:
-    """trajectories.csv, the PNG plots and summary.json (columns and files in docs/run-output.md), written next
-    to what the run left there already (bus.log, and a real-time run's bus.blf, nodes/ and logs/).
+                     plots: bool = True, render: bool = False) -> list[Path]:
+    """trajectories.csv, the PNG plots, summary.json and with ``render`` the pictures (initial.png, final.png,
+    capture.gif; columns and files in docs/run-output.md), written next to what the run left there already
+    (bus.log, and a real-time run's bus.blf, nodes/ and logs/).
 
-    summary.json is written last and atomically, so a reader never finds half of it; a plot that fails is named
-    in the summary's ``notes`` rather than losing the rest."""
+    summary.json is written atomically, so a reader never finds half of it; a plot or picture that fails is
+    named in the summary's ``notes`` rather than losing the rest. The pictures are rendered from the files
+    just written (`dualarm_hil.render`, which reads them as `dualarm-hil render` does), and where they are
+    missing or failed summary.json is written again with the note."""
     files = []
     traj = out / "trajectories.csv"
     np.savetxt(traj, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
@@ -201,10 +205,36 @@ def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Arr
             files += write_plots(table, out, summary["case"], summary["capture_time_by_arm_s"])
         except Exception as exc:  # plots are a convenience: the summary says why they are missing
             summary.setdefault("notes", []).append(f"plots failed: {type(exc).__name__}: {exc}")
+    path = _write_summary(out, summary)
+    files.append(path)
+    if render and len(table) > 0:
+        try:
+            pictures, note = _render(out)
+            files += pictures
+        except Exception as exc:  # pictures are a convenience: the summary says why they are missing
+            note = f"pictures failed: {type(exc).__name__}: {exc}"
+        if note is not None:
+            print(f"dualarm-hil: {note}", file=sys.stderr)
+            summary.setdefault("notes", []).append(note)
+            _write_summary(out, summary)
+    files += [p for p in (out / "bus.log", out / "bus.blf") if p.exists()]
+    return files
+
+
+def _render(out: Path) -> tuple[list[Path], str | None]:
+    """The run's pictures from its overview camera (the animation as MP4 where it can be written, else GIF) and
+    the one line saying why some are missing (None: all written)."""
+    from dualarm_hil.render.encode import default_format
+    from dualarm_hil.render.launch import RenderOptions, render_run
+
+    outcome = render_run(out, RenderOptions(format=default_format()))
+    return outcome.files, outcome.note
+
+
+def _write_summary(out: Path, summary: RunSummary | dict[str, Any]) -> Path:
+    """summary.json, atomically."""
     path = out / "summary.json"
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(summary_json(summary) + "\n")
     tmp.replace(path)
-    files.append(path)
-    files += [p for p in (out / "bus.log", out / "bus.blf") if p.exists()]
-    return files
+    return path

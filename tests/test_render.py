@@ -1,0 +1,198 @@
+"""The pictures of a run (issue #15): initial.png, final.png and the animation in the run folder, showing the
+robot and the target; `dualarm-hil render`; no GL is one line, never a failed run. Rendered headless with
+Mesa's EGL here; skipped (with the reason) only where no GL backend works."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from dualarm_hil.cli import main
+from dualarm_hil.render import launch, worker
+from dualarm_hil.render.launch import NO_GL_HINT, RenderOptions, render_run
+from dualarm_hil.render.scene import TARGET_COLUMNS, RunScene
+from dualarm_hil.system.config import RunConfig
+from dualarm_hil.system.lockstep_run import run_capture
+from dualarm_hil.system.recorder import COLUMNS
+from dualarm_hil.system.run_summary import write_run_folder
+
+#: The sky's gradient ends (plant.visuals.add_scene), 0..255: a pixel near the segment between them is background.
+SKY = np.array([[0.04, 0.05, 0.10], [0.32, 0.40, 0.58]]) * 255
+#: The caption's corner, left out of the comparisons (its numbers change).
+CAPTION = (slice(0, 90), slice(0, 330))
+
+
+def foreground(img: np.ndarray) -> np.ndarray:
+    """Pixels farther than 12 (of 255) from the sky's colour segment."""
+    a, b = SKY
+    x = img[..., :3].astype(float)
+    s = np.clip(((x - a) @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(x - (a + s[..., None] * (b - a)), axis=-1) > 12.0
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 6 s dual run (the arms are well on their way) with its pictures, as `dualarm-hil run` writes them."""
+    out = tmp_path_factory.mktemp("render") / "run"
+    result = run_capture(RunConfig(case="dual", t_max_s=6.0), out_dir=out, plots=False, render=True)
+    if "notes" in result.summary and NO_GL_HINT in result.summary["notes"]:
+        pytest.skip("no headless GL backend (EGL, OSMesa) on this machine")
+    return out
+
+
+def test_run_folder_gets_initial_final_and_a_10_fps_animation(run_folder: Path) -> None:
+    summary = (run_folder / "summary.json").read_text()
+    assert "pictures" not in summary  # no note
+    for name in ("initial.png", "final.png", "capture.gif"):
+        assert (run_folder / name).stat().st_size > 1000, name
+    with Image.open(run_folder / "capture.gif") as gif:
+        assert gif.n_frames == len(RunScene.load(run_folder).frame_times(10.0)) == 61
+        assert gif.size == (640, 480)
+
+
+@pytest.mark.parametrize("name", ["initial.png", "final.png"])
+def test_pictures_show_robot_and_target_in_a_sensible_share_of_the_image(run_folder: Path, name: str) -> None:
+    img = np.asarray(Image.open(run_folder / name))
+    share = foreground(img).mean()
+    assert 0.02 < share < 0.80, share
+
+
+def _changed(folder: Path, stills: tuple[str, str] = ("initial.png", "final.png")) -> np.ndarray:
+    """Pixels (outside the caption) that differ by more than 30 of 255 between the two stills."""
+    first, last = (np.asarray(Image.open(folder / n))[..., :3].astype(int) for n in stills)
+    changed = np.abs(first - last).max(axis=-1) > 30
+    changed[CAPTION] = False
+    moving_parts = foreground(first) | foreground(last)
+    assert changed[moving_parts].sum() >= 0.97 * changed.sum()  # only things changed: the sky stayed put
+    return changed
+
+
+def test_final_differs_from_initial_where_the_arms_moved(run_folder: Path, tmp_path: Path) -> None:
+    changed = _changed(run_folder)
+    assert changed.mean() > 0.003
+    # the same run with the joints held at their first sample: only the base and target move
+    still = tmp_path / "arms-still"
+    shutil.copytree(run_folder, still)
+    scene = RunScene.load(still)
+    table = scene.table.copy()
+    joints = [scene.columns[f"theta_{k}{i}_rad"] for k in "ab" for i in range(1, 7)]
+    table[:, joints] = table[0, joints]
+    header = (still / "trajectories.csv").read_text().split("\n", 1)[0]
+    np.savetxt(still / "trajectories.csv", table, delimiter=",", header=header, comments="", fmt="%.9g")
+    assert render_run(still, RenderOptions(format="png")).note is None
+    without_arms = _changed(still)
+    arms_own = changed != without_arms  # what changes only because the joints turned
+    assert arms_own.mean() > 0.003, arms_own.mean()
+
+
+def test_no_gl_backend_is_one_line_and_a_note_never_a_failed_run(run_folder: Path, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "copy"
+    shutil.copytree(run_folder, folder)
+    for name in ("initial.png", "final.png", "capture.gif"):
+        (folder / name).unlink()
+    monkeypatch.setattr(launch, "worker_command",  # every backend's worker finds no GL context
+                        lambda *_a: [sys.executable, "-c", f"import sys; sys.exit({worker.NO_GL})"])
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    summary = {"case": "dual", "capture_time_by_arm_s": {}}
+    table = np.loadtxt(folder / "trajectories.csv", delimiter=",", skiprows=1)
+    files = write_run_folder(folder, summary, table, plots=False, render=True)
+    assert summary["notes"] == [NO_GL_HINT] and "apt-get install libegl-mesa0" in NO_GL_HINT
+    assert '"notes"' in (folder / "summary.json").read_text()
+    assert not any(p.suffix in (".png", ".gif") for p in files)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"dualarm-hil: {NO_GL_HINT}"]
+
+
+def test_worker_says_no_gl_when_the_renderer_cannot_start(run_folder: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    import mujoco
+
+    def refuse(*_a: object, **_k: object) -> None:
+        raise RuntimeError("gladLoadGL error")
+
+    monkeypatch.setattr(mujoco, "Renderer", refuse)
+    assert worker.main([str(run_folder), "--format", "png"]) == worker.NO_GL
+    assert capsys.readouterr().err.strip().splitlines() == ["no OpenGL context: RuntimeError: gladLoadGL error"]
+
+
+def test_a_render_that_raises_becomes_a_note(run_folder: Path, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    def boom(*_a: object, **_k: object) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(launch, "render_run", boom)
+    folder = tmp_path / "copy"
+    shutil.copytree(run_folder, folder)
+    summary = {"case": "dual", "capture_time_by_arm_s": {}}
+    write_run_folder(folder, summary, np.zeros((2, len(COLUMNS))), plots=False, render=True)
+    assert summary["notes"] == ["pictures failed: OSError: disk full"]
+
+
+def test_render_command_rerenders_another_camera_and_size(run_folder: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["render", str(run_folder), "--camera", "arm_b", "--size", "160x120", "--fps", "1",
+                 "--format", "gif"]) == 0
+    assert capsys.readouterr().out.split() == [str(run_folder / n) for n in
+                                               ("initial-arm_b.png", "final-arm_b.png", "capture-arm_b.gif")]
+    assert Image.open(run_folder / "final-arm_b.png").size == (160, 120)
+    with Image.open(run_folder / "capture-arm_b.gif") as gif:
+        assert gif.n_frames == 7  # 0..5 s at 1 frame/s and the last sample (6 s)
+
+
+@pytest.mark.parametrize("argv", [
+    ["render", "/nonexistent/run"],
+    ["render", "{tmp}"],  # a folder, but not a run folder
+    ["render", "{run}", "--fps", "nan"],
+    ["render", "{run}", "--fps", "0"],
+    ["render", "{run}", "--fps", "1e400"],
+    ["render", "{run}", "--size", "640"],
+    ["render", "{run}", "--size", "10x10"],
+    ["render", "{run}", "--size", "4000x3000"],
+    ["render", "{run}", "--camera", "moon"],
+    ["render", "{run}", "--format", "avi"],
+])
+def test_render_command_refuses_bad_input_in_one_line(argv: list[str], run_folder: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    argv = [a.format(tmp=tmp_path, run=run_folder) for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_run_with_no_render_writes_no_pictures(tmp_path: Path) -> None:
+    assert main(["run", "--t-max", "0.5", "--out", str(tmp_path), "--no-render", "--no-plots", "--json"]) in (0, 3)
+    assert (tmp_path / "summary.json").exists()
+    assert not list(tmp_path.glob("*.png")) and not list(tmp_path.glob("capture.*"))
+
+
+def test_render_command_cameras_and_size_limit_are_the_models() -> None:
+    from dualarm_hil.cli import render as cli_render
+    from dualarm_hil.plant.visuals import CAMERAS, MAX_SIZE
+
+    assert cli_render.CAMERAS == CAMERAS and cli_render.MAX_SIZE == MAX_SIZE
+
+
+def test_a_table_without_target_columns_moves_the_target_at_its_constant_velocity(run_folder: Path) -> None:
+    scene = RunScene.load(run_folder)
+    keep = [i for i, name in enumerate(COLUMNS) if name not in TARGET_COLUMNS]
+    summary = json.loads((run_folder / "summary.json").read_text())  # its config has the target's velocity
+    old = RunScene.from_table(scene.table[:, keep], [COLUMNS[i] for i in keep], summary)
+    # no capture yet: the recorded target and the drifting one agree, to the recorder's one-plant-step lag and
+    # the precession the constant-ω drift leaves out (ω is not along a principal axis): far below a pixel
+    for t in (0.0, 3.0, 6.0):
+        np.testing.assert_allclose(old.pose(t).target_position, scene.pose(t).target_position, atol=1e-4)
+        np.testing.assert_allclose(old.pose(t).target_attitude, scene.pose(t).target_attitude, atol=1e-3)
+
+
+def test_render_run_of_a_folder_that_is_not_a_run_is_a_note(tmp_path: Path) -> None:
+    outcome = render_run(tmp_path, RenderOptions(format="png"))
+    assert outcome.files == [] and outcome.note is not None and "not a run folder" in outcome.note
