@@ -55,7 +55,8 @@ def add_scene(root: ET.Element, world: ET.Element) -> None:
     vis = ET.SubElement(root, "visual")
     ET.SubElement(vis, "global", offwidth=str(MAX_SIZE[0]), offheight=str(MAX_SIZE[1]))
     ET.SubElement(vis, "headlight", ambient="0.35 0.35 0.35", diffuse="0.45 0.45 0.45", specular="0.1 0.1 0.1")
-    ET.SubElement(vis, "quality", shadowsize="0")
+    # no multisampling: software EGL draws a 640x480 frame in ~2.7x less CPU without it (docs/performance.md)
+    ET.SubElement(vis, "quality", shadowsize="0", offsamples="0")
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient", rgb1="0.32 0.40 0.58",
                   rgb2="0.04 0.05 0.10", width="64", height="64")
