@@ -196,3 +196,17 @@ def test_a_table_without_target_columns_moves_the_target_at_its_constant_velocit
 def test_render_run_of_a_folder_that_is_not_a_run_is_a_note(tmp_path: Path) -> None:
     outcome = render_run(tmp_path, RenderOptions(format="png"))
     assert outcome.files == [] and outcome.note is not None and "not a run folder" in outcome.note
+
+
+def test_a_long_run_gets_at_most_max_frames(run_folder: Path, tmp_path: Path) -> None:
+    long = tmp_path / "long"
+    shutil.copytree(run_folder, long)
+    scene = RunScene.load(long)
+    table = np.repeat(scene.table[-1:], 2001, axis=0)
+    table[:, 0] = np.linspace(0.0, 200.0, 2001)  # 200 s: 2001 frames at 10 frames/s
+    header = (long / "trajectories.csv").read_text().split("\n", 1)[0]
+    np.savetxt(long / "trajectories.csv", table, delimiter=",", header=header, comments="", fmt="%.9g")
+    totals: set[int] = set()
+    outcome = render_run(long, RenderOptions(width=32, height=24), progress=lambda _done, total: totals.add(total))
+    assert outcome.note is None
+    assert totals == {worker.MAX_FRAMES + 1 + 2}  # 0..200 s at 4.5 frames/s, the last sample, and the 2 stills

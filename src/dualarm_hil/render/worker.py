@@ -16,6 +16,9 @@ from pathlib import Path
 
 NO_GL = 3
 BAD_RUN = 4
+#: The most frames an animation gets (a GIF is held in memory until written: ~0.3 MB a 640x480 frame); a longer
+#: run is sampled more sparsely, so its animation plays faster than ``--fps`` says.
+MAX_FRAMES = 900
 
 
 def output_names(camera: str, fmt: str) -> tuple[str, str, str | None]:
@@ -55,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return NO_GL
     try:
         first, last, anim = output_names(args.camera, args.format)
-        times = scene.frame_times(args.fps)
+        times = scene.frame_times(min(args.fps, MAX_FRAMES / max(scene.t_end, 1e-9)))
         total = len(times) + 2
         for i, (name, t) in enumerate(((first, 0.0), (last, scene.t_end))):
             path = args.run_dir / name
