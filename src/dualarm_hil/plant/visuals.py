@@ -54,6 +54,7 @@ def add_scene(root: ET.Element, world: ET.Element) -> None:
     """Lights, a neutral gradient background, the offscreen buffer size and the fixed cameras."""
     vis = ET.SubElement(root, "visual")
     ET.SubElement(vis, "global", offwidth=str(MAX_SIZE[0]), offheight=str(MAX_SIZE[1]))
+    ET.SubElement(vis, "map", znear="0.002")  # of the model's extent: ~7 mm, so a hand camera sees its handle
     ET.SubElement(vis, "headlight", ambient="0.35 0.35 0.35", diffuse="0.45 0.45 0.45", specular="0.1 0.1 0.1")
     # no multisampling: software EGL draws a 640x480 frame in ~2.7x less CPU without it (docs/performance.md)
     ET.SubElement(vis, "quality", shadowsize="0", offsamples="0")
@@ -118,8 +119,9 @@ def add_end_effector(last: ET.Element, arm: str, pos: str, quat: str) -> None:
             visual(frame, name=name, type="box", size="0.008 0.012 0.035", pos=f"{side * gap!r} 0 0.01",
                    rgba=FINGER if not closed else "0.95 0.95 0.30 0")
     visual(frame, type="box", size="0.025 0.02 0.02", pos="0 0.07 -0.02", rgba=CAMERA)
-    # looks along +z_E (at the handle), from behind the wrist: MuJoCo cameras look along their −z
-    ET.SubElement(frame, "camera", name=f"hand_{arm}", pos="0 0.07 -0.25", quat="0 1 0 0", fovy="60")
+    # on the wrist's axis in front of its plate, looking along +z_E at the handle (Eq. 56: the handle is ahead
+    # on +z_E while the hand approaches); MuJoCo cameras look along their −z
+    ET.SubElement(frame, "camera", name=f"hand_{arm}", pos="0 0 -0.015", quat="0 1 0 0", fovy="80")
 
 
 def add_target(target: ET.Element, handles: dict[str, tuple[Array, str]], capture_half: float, num: Num) -> None:
