@@ -107,3 +107,20 @@ def test_bus_off_recovery_must_be_a_bool_and_only_applies_to_the_bus_model():
         RunConfig(bus="ideal", bus_off_recovery=False)
     assert lockstep_run.make_channel(RunConfig(bus_off_recovery=False), None, np.random.default_rng(0)) \
         .bus_off_recovery is False
+
+
+def test_the_command_line_corrupts_a_node_and_switches_recovery_off(tmp_path, capsys):
+    import json
+
+    from dualarm_hil.cli import main
+
+    argv = ["run", "--fault", "JC_A3:corrupt@1", "--fault-reaction", "report", "--t-max", "2", "--json",
+            "--no-plots", "--no-render"]
+    main([*argv, "--out", str(tmp_path / "on")])
+    on = json.loads(capsys.readouterr().out)["bus_errors"]
+    main([*argv, "--no-bus-off-recovery", "--out", str(tmp_path / "off")])
+    off = json.loads(capsys.readouterr().out)["bus_errors"]
+    assert on["recovery"] is True and len(on["bus_off_events"]) > 1  # off, back after 1.4 ms, off again, ...
+    assert all(e["node"] == "JC_A3" and e["recovered_t_s"] is not None for e in on["bus_off_events"][:-1])
+    assert off["recovery"] is False and [(e["node"], e["recovered_t_s"]) for e in off["bus_off_events"]] == \
+        [("JC_A3", None)]

@@ -175,6 +175,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    default=d.jc_watchdog_periods, metavar="K",
                    help="a JC without an accepted command for K planner periods latches SAFE_HOLD, (0, 1000] "
                         "[%(default)s]")
+    g.add_argument("--no-bus-off-recovery", dest="bus_off_recovery", action="store_false",
+                   help="a node that goes bus-off (TEC > 255) stays off; by default it recovers after 128 × 11 "
+                        "recessive bits, as ISO 11898-1 allows (docs/bus-model.md)")
     g.add_argument("--no-recover-safe-hold", dest="recover_safe_hold", action="store_false",
                    help="the planner does not RESET a JC that reports SAFE_HOLD (it stays stopped)")
     g = p.add_argument_group("output")
@@ -226,7 +229,8 @@ def bus_options(args: argparse.Namespace) -> dict[str, Any]:
             "node_jitter_us": tuple((node, us) for node, us in args.jitter_us or () if node is not None),
             "loss": args.loss, "channel_latency_us": args.channel_latency_us, "jc_drift_ppm": args.jc_drift_ppm,
             "jc_drift_spread_ppm": args.jc_drift_spread_ppm, "counter_tolerance": args.counter_tolerance,
-            "jc_watchdog_periods": args.jc_watchdog_periods, "recover_safe_hold": args.recover_safe_hold}
+            "jc_watchdog_periods": args.jc_watchdog_periods, "recover_safe_hold": args.recover_safe_hold,
+            "bus_off_recovery": args.bus_off_recovery}
 
 
 @contextmanager
