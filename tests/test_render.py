@@ -210,3 +210,53 @@ def test_a_long_run_gets_at_most_max_frames(run_folder: Path, tmp_path: Path) ->
     outcome = render_run(long, RenderOptions(width=32, height=24), progress=lambda _done, total: totals.add(total))
     assert outcome.note is None
     assert totals == {worker.MAX_FRAMES + 1 + 2}  # 0..200 s at 4.5 frames/s, the last sample, and the 2 stills
+
+
+#: Run in a GL subprocess (MUJOCO_GL must be set before mujoco is imported): per part, the pixels of the
+#: overview camera's segmentation image that show it, at the first and the last sample of a run folder.
+VISIBLE_PARTS = """
+import json, sys
+from pathlib import Path
+import mujoco
+from dualarm_hil.plant.mjcf import BASE_BODY, TARGET_BODY, link_body
+from dualarm_hil.render.frames import FrameRenderer
+from dualarm_hil.render.scene import RunScene
+scene = RunScene.load(Path(sys.argv[1]))
+r = FrameRenderer(scene, camera="overview", width=320, height=240)
+m = r.model
+parts = {"base": [BASE_BODY], "target": [TARGET_BODY]}
+parts.update({f"arm_{k}_link_{i}": [link_body(k, i)] for k in "ab" for i in range(1, 7)})
+owner = {m.body(name).id: part for part, names in parts.items() for name in names}
+r.renderer.enable_segmentation_rendering()
+out = {}
+for t in (0.0, scene.t_end):
+    r.pose(scene.pose(t))
+    r.renderer.update_scene(r.data, camera="overview")
+    seg = r.renderer.render()
+    counts = dict.fromkeys(parts, 0)
+    for gid, kind in seg.reshape(-1, 2):
+        if kind == int(mujoco.mjtObj.mjOBJ_GEOM) and gid >= 0:
+            part = owner.get(int(m.geom_bodyid[gid]))
+            if part is not None:
+                counts[part] += 1
+    out[repr(t)] = counts
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.parametrize("case", ["dual", "balance"])
+def test_overview_shows_base_target_and_both_arms_beyond_the_shoulder(case: str, tmp_path: Path) -> None:
+    import subprocess
+
+    out = tmp_path / case
+    run_capture(RunConfig(case=case, t_max_s=4.0), out_dir=out, plots=False, render=False)
+    proc = subprocess.run([sys.executable, "-c", VISIBLE_PARTS, str(out)], env=launch._env("egl"),
+                          capture_output=True, text=True, timeout=300)
+    if proc.returncode != 0 and ("OpenGL" in proc.stderr or "EGL" in proc.stderr):
+        pytest.skip(f"no EGL context: {proc.stderr.strip().splitlines()[-1]}")
+    assert proc.returncode == 0, proc.stderr
+    for t, counts in json.loads(proc.stdout).items():
+        # a link capsule 4 cm thick at ~6 m covers ~30 pixels of a 320x240 image; hidden or out of frame: ~0
+        # (case balance's arm-b shoulder drum, link 1, sits behind the base's far corner: 0 pixels)
+        hidden = {part: n for part, n in counts.items() if n < 8 and not part.endswith("_link_1")}
+        assert not hidden, (case, t, hidden)

@@ -63,8 +63,9 @@ def add_scene(root: ET.Element, world: ET.Element) -> None:
                   rgb2="0.04 0.05 0.10", width="64", height="64")
     ET.SubElement(world, "light", name="sun", directional="true", pos="0 -3 4", dir="0.2 0.6 -0.8",
                   diffuse="0.7 0.7 0.7", castshadow="false")
-    centre = np.array([1.1, 0.15, 0.0])
-    _camera(world, "overview", np.array([0.9, -4.6, 2.2]), centre, fovy=38)
+    # From the +y side and 20 degrees above: the target, the base and both arms stay clear of the solar wings in
+    # both cases (from −y, the −y wing hid case balance's arm-b, which reaches out beyond the base's −x face).
+    _camera(world, "overview", np.array([1.91, 5.36, 2.33]), np.array([0.5, 0.1, 0.35]), fovy=42)
     _camera(world, "arm_a", np.array([1.3, -2.6, 1.6]), np.array([1.3, 0.15, 0.55]), fovy=40)
     _camera(world, "arm_b", np.array([1.3, -2.6, -1.6]), np.array([1.3, 0.15, -0.55]), fovy=40)
 
