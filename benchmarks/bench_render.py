@@ -3,10 +3,10 @@
 
 The 25 s table is case dual's run to its capture (22.56 s) held at its last state to 25 s, so there are 251
 frames (the cost of a frame does not depend on what it shows). Prints the wall time of `render_run` (initial.png,
-final.png and capture.gif at 640x480, worker start and GL setup included) and the run's own lockstep time
-(the summary's ``wall_time_s``) with and without the pictures: they are drawn after the run's clock stops, so
-``--no-render`` changes nothing there.
-Run: python3 benchmarks/bench_render.py [--repeat N] [--runs N] [--size WxH]
+final.png and capture.gif, or capture.mp4 with ``--format mp4``, at 640x480, worker start and GL setup
+included) and the run's own lockstep time (the summary's ``wall_time_s``) with and without the pictures: they
+are drawn after the run's clock stops, so ``--no-render`` changes nothing there.
+Run: python3 benchmarks/bench_render.py [--repeat N] [--runs N] [--size WxH] [--format gif|mp4]
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--size", default="640x480")
     p.add_argument("--runs", type=int, default=None, help="lockstep runs with and without pictures [--repeat]")
+    p.add_argument("--format", choices=("gif", "mp4"), default="gif", help="the animation's format [gif]")
     args = p.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     print(f"load average {os.getloadavg()[0]:.1f}")
@@ -66,12 +67,12 @@ def main() -> None:
         held_to(folder, 25.0)
         for i in range(args.repeat):
             t0, cpu0 = time.perf_counter(), _children_cpu_s()
-            outcome = render_run(folder, RenderOptions(width=w, height=h, fps=10.0))
+            outcome = render_run(folder, RenderOptions(width=w, height=h, fps=10.0, format=args.format))
             took, cpu = time.perf_counter() - t0, _children_cpu_s() - cpu0
-            gif = folder / "capture.gif"
+            anim = folder / f"capture.{args.format}"
             print(f"render {i}: {took:.1f} s wall, {cpu:.1f} s CPU (the worker's user + system) for 25 s at 10 "
                   f"frames/s ({outcome.backend}, {w}x{h}, "
-                  f"capture.gif {gif.stat().st_size / 1e6:.1f} MB){'; ' + outcome.note if outcome.note else ''}")
+                  f"{anim.name} {anim.stat().st_size / 1e6:.1f} MB){'; ' + outcome.note if outcome.note else ''}")
     print(f"load average {os.getloadavg()[0]:.1f}")
 
 

@@ -15,6 +15,7 @@ from PIL import Image
 
 from dualarm_hil.cli import main
 from dualarm_hil.render import launch, worker
+from dualarm_hil.render.encode import default_format
 from dualarm_hil.render.launch import NO_GL_HINT, RenderOptions, render_run
 from dualarm_hil.render.scene import TARGET_COLUMNS, RunScene
 from dualarm_hil.system.config import RunConfig
@@ -46,14 +47,49 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def animation_frames(path: Path) -> tuple[int, tuple[int, int]]:
+    """Frame count and size of a GIF (Pillow) or an MP4 (imageio-ffmpeg's ffmpeg)."""
+    if path.suffix == ".mp4":
+        import imageio_ffmpeg  # type: ignore[import-not-found]
+
+        reader = imageio_ffmpeg.read_frames(str(path))
+        meta = next(reader)
+        frames = sum(1 for _ in reader)
+        return frames, tuple(meta["size"])
+    with Image.open(path) as gif:
+        return gif.n_frames, gif.size
+
+
 def test_run_folder_gets_initial_final_and_a_10_fps_animation(run_folder: Path) -> None:
     summary = (run_folder / "summary.json").read_text()
     assert "pictures" not in summary  # no note
-    for name in ("initial.png", "final.png", "capture.gif"):
+    anim = f"capture.{default_format()}"  # capture.mp4 where imageio-ffmpeg is installed, else capture.gif
+    for name in ("initial.png", "final.png", anim):
         assert (run_folder / name).stat().st_size > 1000, name
-    with Image.open(run_folder / "capture.gif") as gif:
-        assert gif.n_frames == len(RunScene.load(run_folder).frame_times(10.0)) == 61
-        assert gif.size == (640, 480)
+    assert not (run_folder / f"capture.{'gif' if anim.endswith('mp4') else 'mp4'}").exists()
+    assert animation_frames(run_folder / anim) == (len(RunScene.load(run_folder).frame_times(10.0)), (640, 480))
+    assert len(RunScene.load(run_folder).frame_times(10.0)) == 61
+
+
+def test_render_command_writes_an_mp4_with_every_frame(run_folder: Path, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("imageio_ffmpeg", reason="the MP4 path needs imageio-ffmpeg")
+    folder = tmp_path / "copy"
+    shutil.copytree(run_folder, folder)
+    assert main(["render", str(folder), "--size", "160x120", "--fps", "2", "--format", "mp4"]) == 0
+    assert capsys.readouterr().out.split()[-1] == str(folder / "capture.mp4")
+    assert animation_frames(folder / "capture.mp4") == (13, (160, 120))  # 0..5.5 s at 2 frames/s, and 6 s
+
+
+def test_render_command_asks_for_imageio_ffmpeg_when_mp4_cannot_be_written(
+        run_folder: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from dualarm_hil.render import encode
+
+    monkeypatch.setattr(encode, "mp4_available", lambda: False)
+    assert main(["render", str(run_folder), "--format", "mp4"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install imageio-ffmpeg" in err[0]
+    assert encode.default_format() == "gif"
 
 
 @pytest.mark.parametrize("name", ["initial.png", "final.png"])
@@ -96,7 +132,7 @@ def test_no_gl_backend_is_one_line_and_a_note_never_a_failed_run(run_folder: Pat
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     folder = tmp_path / "copy"
     shutil.copytree(run_folder, folder)
-    for name in ("initial.png", "final.png", "capture.gif"):
+    for name in ("initial.png", "final.png", f"capture.{default_format()}"):
         (folder / name).unlink()
     monkeypatch.setattr(launch, "worker_command",  # every backend's worker finds no GL context
                         lambda *_a: [sys.executable, "-c", f"import sys; sys.exit({worker.NO_GL})"])
@@ -106,7 +142,7 @@ def test_no_gl_backend_is_one_line_and_a_note_never_a_failed_run(run_folder: Pat
     files = write_run_folder(folder, summary, table, plots=False, render=True)
     assert summary["notes"] == [NO_GL_HINT] and "apt-get install libegl-mesa0" in NO_GL_HINT
     assert '"notes"' in (folder / "summary.json").read_text()
-    assert not any(p.suffix in (".png", ".gif") for p in files)
+    assert not any(p.suffix in (".png", ".gif", ".mp4") for p in files)
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"dualarm-hil: {NO_GL_HINT}"]
 
@@ -260,3 +296,4 @@ def test_overview_shows_base_target_and_both_arms_beyond_the_shoulder(case: str,
         # (case balance's arm-b shoulder drum, link 1, sits behind the base's far corner: 0 pixels)
         hidden = {part: n for part, n in counts.items() if n < 8 and not part.endswith("_link_1")}
         assert not hidden, (case, t, hidden)
+
