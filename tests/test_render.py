@@ -297,3 +297,33 @@ def test_overview_shows_base_target_and_both_arms_beyond_the_shoulder(case: str,
         hidden = {part: n for part, n in counts.items() if n < 8 and not part.endswith("_link_1")}
         assert not hidden, (case, t, hidden)
 
+
+def test_run_reports_each_picture_as_it_is_drawn(tmp_path: Path) -> None:
+    calls: list[tuple[int, int]] = []
+    result = run_capture(RunConfig(case="dual", t_max_s=1.0), out_dir=tmp_path, plots=False, render=True,
+                         render_progress=lambda done, total: calls.append((done, total)))
+    if NO_GL_HINT in result.summary.get("notes", []):
+        pytest.skip("no headless GL backend (EGL, OSMesa) on this machine")
+    total = len(RunScene.load(tmp_path).frame_times(10.0)) + 2  # the animation's frames and the two stills
+    assert calls == [(i, total) for i in range(1, total + 1)]
+
+
+def test_run_progress_gives_way_to_the_pictures_bar() -> None:
+    import io
+
+    from rich.console import Console
+
+    from dualarm_hil.cli.run_progress import RunProgress
+
+    buf = io.StringIO()
+    console = Console(file=buf, force_terminal=True, width=100)
+    with RunProgress(console, "case dual", 10.0) as bar:
+        bar.time(4.0, 10.0)
+        bar.bar.refresh()
+        assert "4.0/10 simulated s" in buf.getvalue() and "frames" not in buf.getvalue()
+        bar.pictures(3, 12)
+        bar.bar.refresh()
+        tail = buf.getvalue().rsplit("case dual", 1)[-1]
+        assert "3/12 frames" in tail and "pictures" in tail
+    quiet = RunProgress(Console(file=io.StringIO()), "case dual", 10.0)  # not a terminal: drawn nowhere
+    assert quiet.bar.disable

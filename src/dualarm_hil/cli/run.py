@@ -269,8 +269,8 @@ class Pacer:
 def run(args: argparse.Namespace) -> int:
     """Run, show progress, print the summary, write the run folder."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from dualarm_hil.cli.run_progress import RunProgress
     from dualarm_hil.system.lockstep_run import run_capture
 
     cfg = config_from_args(args)
@@ -280,8 +280,6 @@ def run(args: argparse.Namespace) -> int:
         return run_realtime_command(args, cfg)
     out = make_out_dir(args.out or Path("runs") / f"{cfg.case}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
     err = Console(stderr=True)
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
-               TextColumn("{task.completed:.1f}/{task.total:.0f} simulated s"), TimeElapsedColumn())
     dash = None
     if args.dashboard:
         from dualarm_hil.dashboard.app import attach
@@ -289,16 +287,15 @@ def run(args: argparse.Namespace) -> int:
         dash = attach()
     pace = Pacer(args.pace)
     try:
-        with Progress(*columns, console=err, transient=True, disable=not err.is_terminal or dash is not None) as bar:
-            task = bar.add_task(f"case {cfg.case}", total=cfg.t_max_s)
+        with RunProgress(err, f"case {cfg.case}", cfg.t_max_s, disable=dash is not None) as bar:
 
-            def progress(t: float, _total: float) -> None:
-                bar.update(task, completed=t)
+            def progress(t: float, total: float) -> None:
+                bar.time(t, total)
                 pace.wait_for(t)
 
             with sigterm_interrupts():
                 result = run_capture(cfg, out_dir=out, plots=not args.no_plots, render=not args.no_render,
-                                     progress=progress,
+                                     progress=progress, render_progress=bar.pictures,
                                      listeners=[dash.listener] if dash is not None else [])
     finally:
         if dash is not None:

@@ -164,10 +164,10 @@ def print_timing(summary: dict[str, Any], console: Any) -> None:
 def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
     """Run, show progress, print the summary and the loop timing, write the run folder; the exit status."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dualarm_hil.cli import UserError, report_console
     from dualarm_hil.cli.arguments import make_out_dir
+    from dualarm_hil.cli.run_progress import RunProgress
     from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
     from dualarm_hil.system.config import RunConfig
 
@@ -178,16 +178,14 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
         err.print(f"note: {', '.join(ignored)} are lockstep bus-model knobs; a real bus has its own timing")
     out = make_out_dir(args.out or Path("runs") / f"realtime-{cfg.case}-seed{cfg.seed}-"
                                                f"{time.strftime('%Y%m%d-%H%M%S')}")
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
-               TextColumn("{task.completed:.1f}/{task.total:.0f} bus s"), TimeElapsedColumn())
     dash = None
     if args.dashboard:
         from dualarm_hil.dashboard.app import attach
 
         dash = attach()  # fed by the bus logger: it sees every frame of the real bus
     try:
-        with Progress(*columns, console=err, transient=True, disable=not err.is_terminal or dash is not None) as bar:
-            task = bar.add_task(f"case {cfg.case}, real time", total=cfg.t_max_s)
+        with RunProgress(err, f"case {cfg.case}, real time", cfg.t_max_s, unit="bus s",
+                         disable=dash is not None) as bar:
             options = RealtimeOptions(interface=args.interface, channel=args.channel,
                                       bitrate=getattr(args, "bitrate", None),
                                       bus_kwargs=dict(args.bus_kwargs) if args.bus_kwargs else None,
@@ -195,9 +193,10 @@ def run_realtime_command(args: argparse.Namespace, cfg: Any) -> int:
                                       layout=args.layout, blf=args.blf, rt_priority=args.rt_priority,
                                       exclude=_external(args.external), plots=not args.no_plots,
                                       render=not args.no_render, probe=args.probe)
-            result = run_realtime(cfg, options, progress=lambda t, _tot: bar.update(task, completed=t),
+            result = run_realtime(cfg, options, progress=bar.time,
                                   say=lambda line: err.print(line, markup=False, highlight=False),
-                                  listeners=[dash.listener] if dash is not None else [])
+                                  listeners=[dash.listener] if dash is not None else [],
+                                  render_progress=bar.pictures)
     except (BusError, ValueError) as exc:
         raise UserError(str(exc)) from None
     finally:

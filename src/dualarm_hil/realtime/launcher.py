@@ -332,13 +332,15 @@ class RealtimeOptions:
 
 
 def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: ProgressFn | None = None,
-                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = ()) -> RealtimeResult:
+                 say: Callable[[str], None] = _say, listeners: Sequence[can.Listener] = (),
+                 render_progress: Callable[[int, int], None] | None = None) -> RealtimeResult:
     """Run one capture in real time on a python-can bus as ``options`` say; write the run folder; return the
     summary.
 
     ``progress(t_s, t_max_s)`` is called as bus time passes, ``say`` gets the start-up lines, ``listeners`` see
-    every frame on the bus (a live dashboard). The summary has the lockstep schema plus ``timing``; ``status`` is
-    ``completed``, ``interrupted`` (SIGINT/SIGTERM) or ``failed``.
+    every frame on the bus (a live dashboard), ``render_progress(done, total)`` follows the pictures. The
+    summary has the lockstep schema plus ``timing``; ``status`` is ``completed``, ``interrupted``
+    (SIGINT/SIGTERM) or ``failed``.
     """
     o = options or RealtimeOptions()
     time_scale, layout, exclude, probe = o.time_scale, o.layout, o.exclude, o.probe
@@ -450,7 +452,8 @@ def run_realtime(cfg: Any, options: RealtimeOptions | None = None, *, progress: 
     if "PLANNER" not in nodes_of(reports) and logger is not None and epoch is not None and run.clock is not None:
         _captures_from_bus(summary, logger, run.clock, cfg, table)
     result = RealtimeResult(summary, table, out)
-    result.files = write_run_folder(out, summary, table, plots=o.plots, render=o.render)
+    result.files = write_run_folder(out, summary, table, plots=o.plots, render=o.render,
+                                    render_progress=render_progress)
     return result
 
 

@@ -69,9 +69,11 @@ def make_channel(cfg: RunConfig, log_path: Path | None, rng: np.random.Generator
 
 
 def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: ProgressFn | None = None,
-                plots: bool = True, render: bool = False, listeners: Sequence[can.Listener] = ()) -> RunResult:
+                plots: bool = True, render: bool = False, listeners: Sequence[can.Listener] = (),
+                render_progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Run one capture; with ``out_dir`` write summary.json, trajectories.csv, bus.log, the plots and with
-    ``render`` the pictures (`dualarm-hil run` renders unless --no-render; they come after the run's clock).
+    ``render`` the pictures (`dualarm-hil run` renders unless --no-render; they come after the run's clock,
+    ``render_progress(done, total)`` after each).
 
     ``listeners`` receive every frame on the bus as it is delivered, stamped with virtual time (``run
     --dashboard`` passes the dashboard's).
@@ -138,5 +140,6 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     summary["jobs"] = job_summary(ex.job_stats())
     result = RunResult(summary, table, system, channel=channel)
     if out_dir is not None:
-        result.files = write_run_folder(out_dir, summary, table, plots=plots, render=render)
+        result.files = write_run_folder(out_dir, summary, table, plots=plots, render=render,
+                                        render_progress=render_progress)
     return result

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypedDict
 
@@ -191,15 +192,17 @@ def summary_json(summary: RunSummary | dict[str, Any]) -> str:
 
 
 def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Array, *,
-                     plots: bool = True, render: bool = False) -> list[Path]:
+                     plots: bool = True, render: bool = False,
+                     render_progress: Callable[[int, int], None] | None = None) -> list[Path]:
     """trajectories.csv, the PNG plots, summary.json and with ``render`` the pictures (initial.png, final.png,
     capture.gif; columns and files in docs/run-output.md), written next to what the run left there already
     (bus.log, and a real-time run's bus.blf, nodes/ and logs/).
 
     summary.json is written atomically, so a reader never finds half of it; a plot or picture that fails is
     named in the summary's ``notes`` rather than losing the rest. The pictures are rendered from the files
-    just written (`dualarm_hil.render`, which reads them as `dualarm-hil render` does), and where they are
-    missing or failed summary.json is written again with the note."""
+    just written (`dualarm_hil.render`, which reads them as `dualarm-hil render` does), ``render_progress(done,
+    total)`` after each picture, and where they are missing or failed summary.json is written again with the
+    note."""
     files = []
     traj = out / "trajectories.csv"
     np.savetxt(traj, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
@@ -215,7 +218,7 @@ def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Arr
     files.append(path)
     if render and len(table) > 0:
         try:
-            pictures, note = _render(out)
+            pictures, note = _render(out, render_progress)
             files += pictures
         except Exception as exc:  # pictures are a convenience: the summary says why they are missing
             note = f"pictures failed: {type(exc).__name__}: {exc}"
@@ -227,13 +230,13 @@ def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Arr
     return files
 
 
-def _render(out: Path) -> tuple[list[Path], str | None]:
+def _render(out: Path, progress: Callable[[int, int], None] | None) -> tuple[list[Path], str | None]:
     """The run's pictures from its overview camera (the animation as MP4 where it can be written, else GIF) and
     the one line saying why some are missing (None: all written)."""
     from dualarm_hil.render.encode import default_format
     from dualarm_hil.render.launch import RenderOptions, render_run
 
-    outcome = render_run(out, RenderOptions(format=default_format()))
+    outcome = render_run(out, RenderOptions(format=default_format()), progress=progress)
     return outcome.files, outcome.note
 
 
