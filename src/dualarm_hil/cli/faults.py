@@ -102,43 +102,25 @@ def command_line(args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Run the campaign with a progress bar, then print the matrix."""
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
 
-    from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.cli import report_console
     from dualarm_hil.cli.arguments import make_out_dir
+    from dualarm_hil.cli.batch import closing_line, run_batch, runs_bar
     from dualarm_hil.sweep.campaign import run_campaign, table
 
     spec = spec_from_args(args)
     out = make_out_dir(args.out or Path("faults") / time.strftime("%Y%m%d-%H%M%S"))
-    err = Console(stderr=True)
     counts: dict[str, int] = {}
-    with Progress(TextColumn("[bold]faults"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("runs {task.fields[tally]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=err, transient=True) as bar:
-        task = bar.add_task("faults", total=None, tally="")
+    with runs_bar(Console(stderr=True), "faults") as bar:
 
         def on_row(row: dict) -> None:
             counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
-            bar.update(task, advance=1, tally=", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+            bar.advance(" " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
 
-        try:
-            outcome = run_campaign(spec, out, on_start=lambda n: bar.update(task, total=n), on_row=on_row,
-                                   command=command_line(args))
-        except RuntimeError as exc:  # no dask, or no scheduler at that address
-            raise UserError(str(exc)) from None
-        except OSError as exc:
-            raise UserError(f"{spec.scheduler or out}: {exc}") from None
+        outcome = run_batch(lambda: run_campaign(spec, out, on_start=bar.start, on_row=on_row,
+                                                 command=command_line(args)), scheduler=spec.scheduler, out=out)
     console = report_console()
     for t in table(outcome.rows, spec):
         console.print(t)
-    state = "[yellow]interrupted[/yellow] after" if outcome.interrupted else "finished"
-    console.print(f"{state} {len(outcome.rows)}/{len(outcome.points)} runs in {outcome.wall_time_s:.1f} s; "
-                  f"results in {out}/ (faults.csv, campaign.json, runs/, fault_matrix.png)")
+    console.print(closing_line(outcome, out, "faults.csv, campaign.json, runs/, fault_matrix.png"))
     return 130 if outcome.interrupted else 0

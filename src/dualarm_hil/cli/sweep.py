@@ -90,48 +90,30 @@ def command_line(args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep with a progress bar over runs, then print the table."""
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
 
-    from dualarm_hil.cli import UserError, report_console
+    from dualarm_hil.cli import report_console
     from dualarm_hil.cli.arguments import make_out_dir
+    from dualarm_hil.cli.batch import closing_line, run_batch, runs_bar
     from dualarm_hil.sweep.engine import run_sweep
     from dualarm_hil.sweep.results import table
 
     spec = spec_from_args(args)
     out = make_out_dir(args.out or Path("sweeps") / f"{spec.param}-{time.strftime('%Y%m%d-%H%M%S')}")
-    err = Console(stderr=True)
     where = f"Dask at {spec.scheduler}" if spec.scheduler else f"{spec.workers or 'cpu_count'} local workers"
-    with Progress(TextColumn("[bold]sweep {task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("runs, {task.fields[captured]} captured, {task.fields[failed]} failed"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=True) as bar:
-        task = bar.add_task(f"{spec.param} ({where})", total=None, captured=0, failed=0)
-        counts = {"captured": 0, "failed": 0}
+    counts = {"captured": 0, "failed": 0}
+    with runs_bar(Console(stderr=True), f"sweep {spec.param} ({where})") as bar:
 
         def on_row(row: dict) -> None:
             counts["captured"] += row.get("captured") is True
             counts["failed"] += row.get("status") in ("failed", "invalid")
-            bar.update(task, advance=1, **counts)
+            bar.advance(f", {counts['captured']} captured, {counts['failed']} failed")
 
-        try:
-            outcome = run_sweep(spec, out, on_start=lambda n: bar.update(task, total=n), on_row=on_row,
-                                command=command_line(args))
-        except RuntimeError as exc:  # no dask, or no scheduler at that address
-            raise UserError(str(exc)) from None
-        except OSError as exc:
-            raise UserError(f"{spec.scheduler or out}: {exc}") from None
+        outcome = run_batch(lambda: run_sweep(spec, out, on_start=bar.start, on_row=on_row,
+                                              command=command_line(args)), scheduler=spec.scheduler, out=out)
     console = report_console()
     console.print(table(spec.param, outcome.aggregates))
     errors = sorted({e for a in outcome.aggregates for e in a["errors"]})
     for e in errors[:5]:
         console.print(f"[red]error:[/red] {e}")
-    state = "[yellow]interrupted[/yellow] after" if outcome.interrupted else "finished"
-    console.print(f"{state} {len(outcome.rows)}/{len(outcome.points)} runs in {outcome.wall_time_s:.1f} s; "
-                  f"results in {out}/ (sweep.csv, sweep.json, runs/, plots)")
+    console.print(closing_line(outcome, out, "sweep.csv, sweep.json, runs/, plots"))
     return 130 if outcome.interrupted else 0
