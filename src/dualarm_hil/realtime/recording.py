@@ -3,17 +3,22 @@
 Every frame is decoded with cantools against ``dbc/dualarm.dbc``; the recording is cut into planner cycles at
 each SYNC, and every complete cycle is checked for the frames the schedule (the DBC's ``GenMsgSendType`` and
 ``GenMsgCycleTime`` attributes) puts in every cycle. Useful for any recording: of an emulated run, or of a bus
-where real hardware stands in for some nodes.
+where real hardware stands in for some nodes. A ``candump -L -d`` log may hold ``DROPCOUNT:`` lines where
+candump's socket overflowed (candump starved of CPU): they are counted in ``recorder_drops``, not parsed as
+frames, so a frame missing there can be told from one missing on the bus (`RecordingCheck.holds`).
 """
 
 from __future__ import annotations
 
+import io
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
+from can.io.canutils import CanutilsLogReader
 
 from dualarm_hil.bus import load_database
 from dualarm_hil.bus.schedule import CYCLIC, ON_SYNC, schedule_from_database
@@ -39,6 +44,19 @@ class RecordingCheck:
     #: to the next one, ``skip`` being the cycles left unchecked at the start.
     sync_times_s: list[float] = field(default_factory=list)
     skipped_cycles: int = 0
+    #: Frames the recorder itself says it lost (candump -d's ``total drops``); 0 where it says nothing.
+    recorder_drops: int = 0
+
+    def holds(self, cycle: tuple[float, float, set[str]]) -> bool:
+        """Whether this recording has every frame that ``cycle`` (start, end, missing: another recording's
+        `missing_cycles` entry of the same bus) lacks, in its checked cycle whose SYNC is nearest, within a
+        quarter of a cycle."""
+        start, end, missing = cycle
+        k0 = self.skipped_cycles
+        for i, lacks in enumerate(self.missing):
+            if abs(self.sync_times_s[k0 + i] - start) < 0.25 * (end - start):
+                return not (lacks & missing)
+        return False
 
     def missing_cycles(self) -> list[tuple[float, float, set[str]]]:
         """(start, end, frames missing) of each checked cycle that lacks a frame, in recorded time (s)."""
@@ -56,7 +74,23 @@ class RecordingCheck:
         return {"frames": self.frames, "decoded": self.decoded, "undecodable": dict(self.undecodable),
                 "complete_cycles": self.complete_cycles,
                 "cycles_missing_frames": sum(bool(m) for m in self.missing),
-                "missing": sorted({n for m in self.missing for n in m})}
+                "missing": sorted({n for m in self.missing for n in m}), "recorder_drops": self.recorder_drops}
+
+
+def _messages(path: Path, check: RecordingCheck) -> Iterator[can.Message]:
+    """The recording's frames; a candump log's ``DROPCOUNT:`` lines go to ``check.recorder_drops``."""
+    if path.suffix.lower() != ".log":
+        yield from can.LogReader(str(path))
+        return
+    lines = []
+    with open(path) as f:
+        for line in f:
+            if line.startswith("DROPCOUNT:"):  # "... (total drops M)": the running total
+                total = line.rpartition("total drops")[2].strip(" )\n")
+                check.recorder_drops = max(check.recorder_drops, int(total) if total.isdigit() else 0)
+            else:
+                lines.append(line)
+    yield from CanutilsLogReader(io.StringIO("".join(lines)))
 
 
 def expected_every_cycle(db: Any, case: str = "dual", cycle_hz: float = 4.0) -> frozenset[str]:
@@ -76,7 +110,7 @@ def check_recording(path: str | Path, *, case: str = "dual", db: Any = None, cyc
     check = RecordingCheck(expected=expected_every_cycle(db, case, cycle_hz))
     sync_id = db.get_message_by_name("SYNC").frame_id
     current: Counter[str] | None = None
-    for msg in can.LogReader(str(path)):
+    for msg in _messages(Path(path), check):
         if msg.is_error_frame:
             continue
         check.frames += 1
