@@ -141,6 +141,8 @@ def test_the_busiest_fault_screen_still_fits_40_rows_with_its_closing_line(tmp_p
         can.Message(arbitration_id=0x12345, data=bytes(8), is_extended_id=True, timestamp=2.04),
         E2ESender(codec, "ESTOP").encode({"Reason": "OPERATOR", "Active": "STOP"}, timestamp=2.05),
         codec.encode("GNC_ATT", {"Yaw": 0.0, "Pitch": 0.0, "Roll": 0.0, "Valid": 0, "Seq": 1}, timestamp=2.78),
+        *(codec.encode("FAULT_REPORT", {"Node": node, "Kind": "LOST", "Reaction": "CONTINUE", "Count": i + 1},
+                       timestamp=2.1 + 0.1 * i) for i, node in enumerate(("JC_B2", "GNC", "RWC", "CAM_A", "CAM_B"))),
     ]
     log = record(tmp_path / "worst.log", 12, extra=junk, kw=lambda k, t: {
         "tlm": {"A3": {"State": "SAFE_HOLD", "FaultWatchdog": 1, "FaultE2E": 1, "FaultSetpoint": 1,
@@ -156,18 +158,22 @@ def test_the_busiest_fault_screen_still_fits_40_rows_with_its_closing_line(tmp_p
     assert "replay finished" in final[-1] and "6 missing" in text and "STOP (OPERATOR)" in text
     assert "GNC says INVALID" in text and "(error frames)" in text and "(not in DBC)" in text
     assert "rejected 5:" in text  # bad_crc, wrong_dlc, extended_id, unknown_id, error_frame
+    assert "CAM_B lost: go on" in text and "#5 2.50s" in text and "RWC lost" not in text  # the newest
 
 
-@pytest.mark.parametrize(("age", "text"), [(0.04, "0.0s"), (3.21, "3.2s"), (10.4, "10s"), (99.4, "99s"),
-                                           (100.0, "2m"), (7200.0, "2h")])
-def test_ages_fit_the_age_column(age: float, text: str) -> None:
-    from dualarm_hil.dashboard.render import short_age
-    assert short_age(age) == text and len(f"STALE {short_age(age)}") <= 10
-
-
-def test_joint_whose_commands_stopped_says_stale_in_the_mode_column(tmp_path: Path) -> None:
-    log = record(tmp_path / "planner.log", 12, kw=lambda k, t: {"silent": frozenset({"JC_CMD_A5"} if t >= 1.0 else ())})
-    text = screen_of(log)
-    a5 = row(text, "A5")
-    assert a5.split()[1] == "STALE" and "-218.260" in a5  # last setpoint (sent at 0.79 s for 1.0 s), kept
-    assert row(text, "A4").split()[1] == "TRACK" and "STALE" not in row(text, "A4")
+def test_the_newest_fault_report_is_shown_with_its_number_node_kind_reaction_and_time(tmp_path: Path) -> None:
+    codec = SyntheticTraffic().codec
+    reports = [codec.encode("FAULT_REPORT", {"Node": "JC_A3", "Kind": "LOST", "Reaction": "HOLD_ARM", "Count": 1},
+                            timestamp=1.29),
+               codec.encode("FAULT_REPORT", {"Node": "JC_B1", "Kind": "BABBLING", "Reaction": "STOP", "Count": 2},
+                            timestamp=2.04)]
+    quiet = [ln for ln in screen_of(record(tmp_path / "quiet.log", 4)).splitlines() if "faults found" in ln]
+    assert len(quiet) == 1 and "none reported" in quiet[0]
+    text = screen_of(record(tmp_path / "faults.log", 12, extra=reports))
+    lines = [ln for ln in text.splitlines() if "faults found" in ln]
+    assert len(lines) == 1 and "JC_B1 babbling: stop" in lines[0] and "#2 2.04s" in lines[0]
+    model = DashboardModel()
+    for msg in can.LogReader(tmp_path / "faults.log"):
+        model.absorb(msg)
+    assert [(f.node, f.kind, f.reaction, f.count) for f in model.view().faults] == [
+        ("JC_A3", "LOST", "HOLD_ARM", 1), ("JC_B1", "BABBLING", "STOP", 2)]

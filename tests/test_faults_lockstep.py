@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import can
 import numpy as np
 import pytest
 
@@ -108,7 +111,33 @@ def test_report_only_records_the_fault_and_changes_nothing_else() -> None:
     assert [d["node"] for d in reported["faults"]["detected"]] == ["JC_A3"]
     assert unsupervised["faults"]["detected"] == [] and unsupervised["outcome"] == "undetected"
     assert reported["status"] == unsupervised["status"] == "completed"
-    assert reported["frames"]["sent"] == unsupervised["frames"]["sent"]
+    # the one frame more is the detection's FAULT_REPORT (the bus logs below differ by it alone)
+    assert reported["frames"]["sent"] == unsupervised["frames"]["sent"] + 1
+
+
+def test_each_detection_is_one_fault_report_on_the_bus_naming_node_kind_and_reaction(tmp_path: Path) -> None:
+    from dualarm_hil.bus import load_database
+
+    db = load_database()
+    report_id = db.get_message_by_name("FAULT_REPORT").frame_id
+    logs = {}
+    for reaction in ("stop", "report"):
+        out = tmp_path / reaction
+        s = run_capture(RunConfig(case="dual", t_max_s=5.0, faults=(parse_fault("JC_A3:silent@2"),),
+                                  fault_reaction=reaction), out_dir=out, plots=False).summary
+        frames = list(can.LogReader(str(out / "bus.log")))
+        reports = [(m.timestamp, db.decode_message(m.arbitration_id, m.data)) for m in frames
+                   if m.arbitration_id == report_id]
+        detected = s["faults"]["detected"]
+        assert len(detected) == 1 and len(reports) == 1
+        assert reports[0][1] == {"Node": "JC_A3", "Kind": "LOST", "Count": 1,
+                                 "Reaction": "STOP" if reaction == "stop" else "CONTINUE"}
+        assert 0 < reports[0][0] - detected[0]["t_s"] < 5e-3  # sent at the detecting release; lowest but HB
+        logs[reaction] = [(m.arbitration_id, bytes(m.data)) for m in frames if m.arbitration_id != report_id]
+    unsupervised = tmp_path / "unsupervised"
+    run_capture(RunConfig(case="dual", t_max_s=5.0, faults=(parse_fault("JC_A3:silent@2"),), supervise=False),
+                out_dir=unsupervised, plots=False)
+    assert logs["report"] == [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(unsupervised / "bus.log"))]
 
 
 @pytest.mark.parametrize("kw", [{}, {"case": "balance"}, {"cycle_hz": 1.0}, {"cycle_hz": 8.0},

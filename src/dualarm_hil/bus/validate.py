@@ -7,7 +7,7 @@ import math
 from cantools.database.can import Database, Message, Signal
 
 #: Frame classes in priority order (lowest IDs first), as the DBC attribute FrameClass names them.
-FRAME_CLASS_ORDER = ("EStop", "Sync", "Command", "Measurement", "Telemetry", "Heartbeat")
+FRAME_CLASS_ORDER = ("EStop", "Sync", "Command", "Measurement", "Telemetry", "Diagnostic", "Heartbeat")
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 
@@ -25,7 +25,8 @@ def attribute(message: Message, name: str) -> object | None:
 
 
 def frame_class(message: Message) -> str:
-    """The message's FrameClass attribute (EStop, Sync, Command, Measurement, Telemetry or Heartbeat)."""
+    """The message's FrameClass attribute (EStop, Sync, Command, Measurement, Telemetry, Diagnostic or
+    Heartbeat)."""
     value = attribute(message, "FrameClass")
     if value is None:
         raise ValueError(f"{message.name}: no FrameClass attribute")

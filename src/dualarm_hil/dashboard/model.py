@@ -77,6 +77,21 @@ class HeartbeatView:
 
 
 @dataclass(frozen=True, slots=True)
+class FaultReportView:
+    """One FAULT_REPORT: the node the planner's supervision found faulty, how, its reaction, when (data time)."""
+
+    t: float
+    node: str
+    kind: str
+    reaction: str
+    count: int
+
+
+#: FAULT_REPORTs the dashboard keeps (the newest last).
+FAULT_REPORTS_KEPT = 5
+
+
+@dataclass(frozen=True, slots=True)
 class BusView:
     """Frame rates, load and rejections over the statistics window ending at "now"."""
 
@@ -113,6 +128,8 @@ class DashboardView:
     readings: Mapping[str, Reading]
     heartbeats: tuple[HeartbeatView, ...]
     bus: BusView
+    #: the last `FAULT_REPORTS_KEPT` FAULT_REPORTs, oldest first
+    faults: tuple[FaultReportView, ...] = ()
 
     def reading(self, name: str) -> Reading | None:
         """The last values of message ``name`` (None if never received)."""
@@ -134,6 +151,7 @@ class DashboardModel:
         self.stale_factor = float(stale_factor)
         self.stats = WindowStats(window_s)
         self.latest: dict[str, Decoded] = {}
+        self.fault_reports: deque[FaultReportView] = deque(maxlen=FAULT_REPORTS_KEPT)
         self.absorbed = 0
         self.decoded = 0
         self.error_frames = 0
@@ -195,6 +213,11 @@ class DashboardModel:
                 self._tracking[joint.name] = float(d.values["Angle"]) - float(cmd.values["AngleSetpoint"])
         elif name == "SYNC":
             self._count_sync(d.timestamp, int(d.values["CycleCounter"]))
+        elif name == "FAULT_REPORT":
+            v, choice = d.values, self.catalog.choice
+            self.fault_reports.append(FaultReportView(d.timestamp, choice(name, "Node", v["Node"]),
+                                                      choice(name, "Kind", v["Kind"]),
+                                                      choice(name, "Reaction", v["Reaction"]), int(v["Count"])))
         self.latest[name] = d
 
     def _count_sync(self, t: float, counter: int) -> None:
@@ -280,4 +303,4 @@ class DashboardModel:
                       rates.get(ERROR_FAMILY, 0.0))
         return DashboardView(cat, now, self.first_t, self.absorbed, self.decoded, tuple(joints), arms,
                              readings.get("SYNC"), self.planner_rate_hz(), self.sync_gaps, readings.get("ESTOP"),
-                             readings, tuple(heartbeats), bus)
+                             readings, tuple(heartbeats), bus, tuple(self.fault_reports))

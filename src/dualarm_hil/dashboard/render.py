@@ -240,6 +240,11 @@ def arms_panel(view: DashboardView, width: int = PANEL_WIDTHS[0]) -> Panel:
                  width=width)
 
 
+#: FAULT_REPORT's Kind and Reaction in the words that fit the system panel
+FAULT_KIND = {"LOST": "lost", "FROZEN": "frozen", "BABBLING": "babbling", "OUT_OF_LIMITS": "limits"}
+FAULT_REACTION = {"STOP": "stop", "HOLD_ARM": "hold arm", "CONTINUE": "go on"}
+
+
 def system_panel(view: DashboardView, width: int = PANEL_WIDTHS[1]) -> Panel:
     """Planner cycle and rate (SYNC), e-stop, base attitude and rate (GNC), reaction wheels, heartbeats."""
     cat = view.catalog
@@ -267,6 +272,12 @@ def system_panel(view: DashboardView, width: int = PANEL_WIDTHS[1]) -> Panel:
         reason = cat.choice("ESTOP", "Reason", estop["Reason"])
         add("e-stop", (f"{'STOP' if active else 'released'} ({reason})", "bold red" if active else ""),
             (f"{short_age(estop.age)} ago", ""))
+    if not view.faults:
+        add("faults found", ("none reported", "dim"))
+    else:  # the newest FAULT_REPORT, numbered (its count says how many came before) and timed
+        f = view.faults[-1]
+        what = f"{f.node} {FAULT_KIND.get(f.kind, f.kind)}: {FAULT_REACTION.get(f.reaction, f.reaction)}"
+        add("faults found", (what, "bold red" if f.reaction == "STOP" else "yellow"), (f"#{f.count} {f.t:.2f}s", ""))
     att, rate_r = view.reading("GNC_ATT"), view.reading("GNC_RATE")
     add("base y/p/r °", triple_cell(att, ("Yaw", "Pitch", "Roll"), DEG, "+.3f"), age_cell(att))
     add("base ω °/s", triple_cell(rate_r, ("RateX", "RateY", "RateZ"), DEG, "+.3f"), age_cell(rate_r))

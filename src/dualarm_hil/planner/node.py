@@ -41,7 +41,7 @@ from dualarm_hil.planner.core import (
 )
 from dualarm_hil.planner.inverse import SolveStats
 from dualarm_hil.planner.joint_rates import Factor, limited_rates, rate_factor, solve_rates
-from dualarm_hil.planner.reaction import ESTOP_REASON, Response, respond
+from dualarm_hil.planner.reaction import ESTOP_REASON, Response, fault_report, respond
 from dualarm_hil.planner.supervision import Detection, Supervisor
 from dualarm_hil.planner.target_estimator import HandleEstimator
 from dualarm_hil.robot.kinematics import RobotFK
@@ -239,22 +239,25 @@ class PlannerNode(NodeBase):
     # ---- supervision and the safe reaction --------------------------------------------------------------------
 
     def _release(self, t_ns: int) -> list[can.Message]:
-        """The planning release: supervision first, then the plan (or, once stopped, nothing but the ESTOP)."""
+        """The planning release: supervision first, then the plan (or, once stopped, nothing but the ESTOP);
+        a FAULT_REPORT for each new detection goes last, after the frames the schedule has."""
+        reports = []
         if self.stop_cause is None:
-            for detection in self.supervisor.check(t_ns):
-                self._react(detection, t_ns)
+            reports = [self._react(detection, t_ns) for detection in self.supervisor.check(t_ns)]
         if self.stop_cause is not None:
-            return [self._estop(t_ns / 1e9)] if self.stopped_ns == t_ns else []
-        return self._plan(t_ns)
+            return ([self._estop(t_ns / 1e9)] if self.stopped_ns == t_ns else []) + reports
+        return self._plan(t_ns) + reports
 
-    def _react(self, detection: Detection, t_ns: int) -> None:
-        """Act on one detection (`reaction.respond`): stop, hold the faulty arm, or go on."""
+    def _react(self, detection: Detection, t_ns: int) -> can.Message:
+        """Act on one detection (`reaction.respond`): stop, hold the faulty arm, or go on; its FAULT_REPORT."""
         response, arm = respond(detection, self.config.case, self.config.fault_reaction, self.held_arms)
         self.responses.append((detection, response, arm))
         if response == "hold_arm" and arm is not None:
             self.held_arms = self.held_arms | {arm}
         elif response == "stop" and self.stop_cause is None:
             self.stopped_ns, self.stop_cause = t_ns, detection
+        return self.codec.encode("FAULT_REPORT", fault_report(detection, response, len(self.responses), self.codec),
+                                 timestamp=t_ns / 1e9)
 
     def _estop(self, ts: float) -> can.Message:
         """ESTOP (Active) with the reason of the fault that stopped the run."""
@@ -268,7 +271,7 @@ class PlannerNode(NodeBase):
         theta, safe_hold = np.zeros(12), np.zeros(12, bool)
         t_tel = t_ns
         ok = True
-        faulty = self.supervisor.faulty
+        faulty, held = self.supervisor.faulty, self.held_arms
         for i, j in enumerate(JOINTS):
             s = self.telemetry.get(j)
             if not self._fresh(f"JC_TLM_{j}", None if s is None else s.t_ns, t_ns):
@@ -276,7 +279,9 @@ class PlannerNode(NodeBase):
                 continue
             theta[i], _rate, jc_state = s.value  # type: ignore[misc]
             safe_hold[i] = jc_state == SAFE_HOLD
-            if f"JC_{j}" not in faulty:  # a lost JC's last sample (a held arm's) must not age the FK's time
+            # a lost JC's last sample (a held arm's) must not age the FK's time; a fault only reported changes
+            # nothing, so that `report` plans as an unsupervised run does
+            if f"JC_{j}" not in faulty or j[0].lower() not in held:
                 t_tel = min(t_tel, s.t_ns)
         att_ok = self._fresh("GNC_ATT", None if self.gnc_att is None else self.gnc_att.t_ns, t_ns)
         self._fresh("GNC_RATE", None if self.gnc_rate is None else self.gnc_rate.t_ns, t_ns)  # counted; optional

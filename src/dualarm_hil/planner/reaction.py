@@ -10,7 +10,7 @@ emulator's behaviour without supervision, for studying what a fault does uncheck
 from __future__ import annotations
 
 import re
-from typing import Literal
+from typing import Any, Literal
 
 from dualarm_hil.planner.supervision import Detection
 
@@ -20,6 +20,21 @@ Response = Literal["stop", "hold_arm", "continue"]
 _ARM_NODE = re.compile(r"^(?:JC_(?P<jc>[AB])[1-6]|CAM_(?P<cam>[AB])|EEC_(?P<eec>[AB]))$")
 #: ESTOP.Reason for each detection kind (the DBC's VAL_ table)
 ESTOP_REASON = {"lost": "NODE_LOST", "frozen": "NODE_LOST", "babbling": "BUS_FAULT", "out_of_limits": "OTHER"}
+
+
+#: FAULT_REPORT.Reaction for each response (the DBC's VAL_ table)
+REPORT_REACTION: dict[Response, str] = {"continue": "CONTINUE", "hold_arm": "HOLD_ARM", "stop": "STOP"}
+
+
+def fault_report(detection: Detection, response: Response, count: int, codec: Any) -> dict[str, object]:
+    """The FAULT_REPORT signals of one detection, the ``count``-th of the run (saturated at the DBC's maximum);
+    a node the DBC's Node table does not name is sent as UNKNOWN."""
+    message = codec.db.get_message_by_name("FAULT_REPORT")
+    signals = {s.name: s for s in message.signals}
+    names = {str(v) for v in signals["Node"].choices.values()}
+    node = detection.node if detection.node in names else "UNKNOWN"
+    return {"Node": node, "Kind": detection.kind.upper(), "Reaction": REPORT_REACTION[response],
+            "Count": min(count, int(signals["Count"].maximum))}
 
 
 def arm_of(node: str) -> str | None:
