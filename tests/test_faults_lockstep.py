@@ -52,15 +52,35 @@ def test_each_fault_is_detected_named_and_stopped_safely(spec: str, kind: str) -
     assert 0 <= t_estop / 1e9 - s["faults"]["stopped_s"] < 0.01
 
 
-def test_a_dead_jc_switches_its_drive_off_and_a_hung_one_keeps_its_last_torque() -> None:
-    dead, hung = run("dual", "JC_A3:dead@2", t_max_s=4).table, run("dual", "JC_A3:hang@2", t_max_s=4).table
-    for table in (dead, hung):
+def test_a_dead_jc_switches_its_drive_off_and_a_hung_ones_drive_goes_off_at_its_watchdog() -> None:
+    dead, hung = run("dual", "JC_A3:dead@2", t_max_s=4), run("dual", "JC_A3:hang@2", t_max_s=4)
+    unguarded = run("dual", "JC_A3:hang@2", t_max_s=4, drive_watchdog_ms=0.0)
+    for table in (dead.table, hung.table, unguarded.table):
         assert np.abs(column(table, "torque_a3_nm")[column(table, "t_s") < 1.9]).max() > 0.1  # it was driving
-    after = column(dead, "t_s") > 2.01
-    assert np.all(column(dead, "torque_a3_nm")[after] == 0.0)
-    late = column(hung, "t_s") > 2.01
-    frozen = column(hung, "torque_a3_nm")[late]
+    t, torque = column(dead.table, "t_s"), column(dead.table, "torque_a3_nm")
+    assert np.all(torque[t > 2.01] == 0.0)
+    # the hung JC's drive holds its last torque for the watchdog's 250 ms after the last write, then goes off
+    trips = hung.summary["faults"]["drive_watchdog_trips"]
+    assert [d["drive"] for d in trips] == ["JC_A3"] and 2.2 < trips[0]["t_s"] <= 2.25
+    t, torque = column(hung.table, "t_s"), column(hung.table, "torque_a3_nm")
+    held = torque[(t > 2.01) & (t < trips[0]["t_s"])]
+    assert len(held) >= 3 and np.all(held == held[0]) and held[0] != 0.0
+    assert np.all(torque[t > trips[0]["t_s"] + 0.001] == 0.0)
+    # without a drive watchdog it keeps that torque for good; a healthy JC's drive never trips
+    t, torque = column(unguarded.table, "t_s"), column(unguarded.table, "torque_a3_nm")
+    frozen = torque[t > 2.01]
     assert np.all(frozen == frozen[0]) and frozen[0] != 0.0
+    assert unguarded.summary["faults"]["drive_watchdog_trips"] == []
+    assert run("dual", t_max_s=4).summary["faults"]["drive_watchdog_trips"] == []
+
+
+def test_with_degrade_a_hung_jc_leaves_the_other_arm_to_capture_once_its_drive_goes_off() -> None:
+    # JC_A2 hung at 5 s: its last torque, kept, tumbled the base and arm-b never reached its handle (docs/faults.md)
+    guarded = run("dual", "JC_A2:hang@5", t_max_s=30, fault_reaction="degrade").summary
+    unguarded = run("dual", "JC_A2:hang@5", t_max_s=30, fault_reaction="degrade", drive_watchdog_ms=0.0).summary
+    assert unguarded["outcome"] == "no_capture"
+    assert guarded["outcome"] == "captured_degraded" and not guarded["safety"]["unsafe"]
+    assert [d["drive"] for d in guarded["faults"]["drive_watchdog_trips"]] == ["JC_A2"]
 
 
 def test_a_silent_planner_finds_itself_cut_off_and_the_jcs_watchdogs_stop_them() -> None:

@@ -6,10 +6,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from dualarm_hil.cli.arguments import number
 from dualarm_hil.system.fault_spec import KIND_HELP, FaultSpec, parse_fault
 
 #: The most windows in a row supervision may let a frame miss (beyond that a loss goes unnoticed for seconds).
 MAX_SUPERVISION_MISSES = 40
+#: The longest drive watchdog --drive-watchdog-ms takes [ms] (a minute: beyond any run's interest)
+MAX_DRIVE_WATCHDOG_MS = 60_000.0
 
 
 def fault_spec(text: str) -> FaultSpec:
@@ -31,7 +34,8 @@ def _misses(text: str) -> int:
 
 
 def add_fault_arguments(p: argparse.ArgumentParser) -> None:
-    """Declare ``--fault``, ``--fault-reaction``, ``--supervision-misses`` and ``--no-supervision``."""
+    """Declare ``--fault``, ``--fault-reaction``, ``--supervision-misses``, ``--no-supervision`` and
+    ``--drive-watchdog-ms``."""
     from dualarm_hil.system.config import RunConfig
 
     d = RunConfig()
@@ -50,9 +54,14 @@ def add_fault_arguments(p: argparse.ArgumentParser) -> None:
                         "(raise it to study frame loss without stopping) [%(default)s]")
     g.add_argument("--no-supervision", dest="supervise", action="store_false",
                    help="the planner watches no node (no detection, no reaction: the emulator before #13)")
+    g.add_argument("--drive-watchdog-ms", type=number(0.0, MAX_DRIVE_WATCHDOG_MS, unit="ms"),
+                   default=d.drive_watchdog_ms, metavar="MS",
+                   help="a motor driver (joint or wheel) whose controller wrote no torque for MS switches its output "
+                        "off until the next write, as a real amplifier does; 0 = none [%(default)s]")
 
 
 def fault_options(args: argparse.Namespace) -> dict[str, Any]:
     """The RunConfig fields of the fault options."""
     return {"faults": tuple(args.fault or ()), "fault_reaction": args.fault_reaction,
-            "supervision_misses": args.supervision_misses, "supervise": args.supervise}
+            "supervision_misses": args.supervision_misses, "supervise": args.supervise,
+            "drive_watchdog_ms": args.drive_watchdog_ms}

@@ -9,6 +9,7 @@ instant. Sensors (`plant.sensors`) read the state published by the last latch, s
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import can
@@ -24,6 +25,7 @@ from dualarm_hil.plant.wires import PlantGripperWire, PlantJointWire, PlantWheel
 from dualarm_hil.robot.params import ARMS, Robot
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx
 
+_NEVER = 1 << 62  # a deadline that never comes (int ns)
 Array = NDArray[np.float64]
 PLANT_PERIOD_NS = 1_000_000
 
@@ -58,14 +60,8 @@ class Plant:
     ) -> None:
         settings = settings or PlantSettings()
         if timestep is not None or noise is not None:
-            settings = PlantSettings(
-                timestep_s=settings.timestep_s if timestep is None else timestep,
-                integrator=settings.integrator,
-                weld_solref=settings.weld_solref,
-                weld_solimp=settings.weld_solimp,
-                visual_geoms=settings.visual_geoms,
-                noise=settings.noise if noise is None else noise,
-            )
+            settings = dataclasses.replace(settings, timestep_s=settings.timestep_s if timestep is None else timestep,
+                                           noise=settings.noise if noise is None else noise)
         if period_ns <= 0 or period_ns % settings.timestep_ns:
             raise ValueError(
                 f"plant period {period_ns} ns must be a positive multiple of the physics step {settings.timestep_ns} ns"
@@ -87,6 +83,19 @@ class Plant:
 
         self._pending = np.zeros(self.model.nu)
         self._ctrl = self.data.ctrl  # a view: latched commands go straight into MuJoCo's controls
+        # the drives' watchdogs: per actuator the instant its output goes off unless its controller writes
+        # again (a write refreshes it at the next latch); `advance` switches a drive off at that instant
+        self._watchdog_ns = settings.drive_watchdog_ns
+        self._written: list[int] = []  # actuators written since the last latch
+        self._deadline = [_NEVER] * self.model.nu  # armed by a drive's first write
+        self._next_deadline = _NEVER
+        self._actuator_names = [f"actuator_{a}" for a in range(self.model.nu)]
+        for i, a in enumerate(self.index.joint_actuators):
+            self._actuator_names[int(a)] = f"JC_{'AB'[i // 6]}{i % 6 + 1}"
+        for j, a in enumerate(self.index.wheel_actuators):
+            self._actuator_names[int(a)] = f"wheel_{'xyz'[j]}"
+        #: the drives switched off by their watchdog: {"drive", "t_s"} each, in order
+        self.drive_trips: list[dict[str, object]] = []
         self._jq, self._jv, self._wv = (
             _as_slice(self.index.joint_qpos), _as_slice(self.index.joint_qvel), _as_slice(self.index.wheel_qvel)
         )
@@ -162,6 +171,10 @@ class Plant:
         self._update_constraint_flag()
         self._pending[:] = 0.0
         self._ctrl[:] = 0.0
+        self._written.clear()
+        self._deadline[:] = [_NEVER] * len(self._deadline)
+        self._next_deadline = _NEVER
+        self.drive_trips.clear()
         self.t_ns = 0
         self.closed_at.clear()
         self.state.t_ns = 0
@@ -201,11 +214,39 @@ class Plant:
             raise ValueError(f"cannot advance backwards: plant is at {self.t_ns} ns, asked for {t_ns} ns")
         if dt % self.step_ns:
             raise ValueError(f"{t_ns} ns is not on the physics grid (step {self.step_ns} ns from {self.t_ns} ns)")
-        if dt:
-            mujoco.mj_step(self.model, self.data, dt // self.step_ns)
+        while self._next_deadline < t_ns:  # a drive's watchdog runs out on the way: step there, switch it off
+            self._integrate(self._next_deadline)
+            self._trip(self._next_deadline)
+        if int(t_ns) > self.t_ns:
+            self._integrate(int(t_ns))
+
+    def _integrate(self, t_ns: int) -> None:
+        """MuJoCo steps from the current time to ``t_ns`` (on the grid, not before now)."""
+        n = (t_ns - self.t_ns) // self.step_ns
+        if n:
+            mujoco.mj_step(self.model, self.data, n)
             self.t_ns = int(t_ns)
             self.state.t_ns = self.t_ns
             self.state.invalidate()
+
+    def _trip(self, t_ns: int) -> None:
+        """Switch off every drive whose watchdog runs out at ``t_ns`` (its pending torque too, so a latch without
+        a new write keeps it off)."""
+        for a, deadline in enumerate(self._deadline):
+            if deadline == t_ns:
+                self._pending[a] = self._ctrl[a] = 0.0
+                self._deadline[a] = _NEVER
+                self.drive_trips.append({"drive": self._actuator_names[a], "t_s": t_ns / 1e9})
+        self._next_deadline = min(self._deadline)
+
+    def _refresh_drives(self) -> None:
+        """At a latch: every drive written since the last one runs until now + the watchdog."""
+        if self._watchdog_ns and self._written:
+            until = self.t_ns + self._watchdog_ns
+            for a in self._written:
+                self._deadline[a] = until
+            self._next_deadline = min(self._deadline)
+        self._written.clear()
 
     def advance_by(self, dt_ns: int) -> None:
         """Integrate the physics for ``dt_ns`` more nanoseconds."""
@@ -224,6 +265,7 @@ class Plant:
         """
         d = self.data
         self._ctrl[:] = self._pending
+        self._refresh_drives()
         for wire in self._gripper_list:
             wire.latch()
         pub = self.published
@@ -260,6 +302,7 @@ class Plant:
     def command_torque(self, actuator: int, torque_nm: float) -> None:
         """Set MuJoCo actuator ``actuator``'s torque [N·m] (saturated by the wire); the next latch applies it."""
         self._pending[actuator] = torque_nm
+        self._written.append(actuator)
 
     def latch_joint(self, i: int) -> None:
         """Latch joint ``i`` alone: hand its pending torque to the physics, sample its encoder from the live state."""
@@ -267,6 +310,7 @@ class Plant:
             self._sample_wires()
         a = self.index.joint_actuators[i]
         self._ctrl[a] = self._pending[a]
+        self._refresh_drives()
         q, per = self._enc_quantum[i], self._enc_per_rad[i]
         self._enc_angle[i] = float(np.rint(self.data.qpos[self.index.joint_qpos[i]] * per) * q)
         self._enc_rate[i] = float(np.rint(self.data.qvel[self.index.joint_qvel[i]] * per) * q)
@@ -277,6 +321,7 @@ class Plant:
             self._sample_wires()
         a = self.index.wheel_actuators[j]
         self._ctrl[a] = self._pending[a]
+        self._refresh_drives()
         self._wheel_speed[j] = float(self.data.qvel[self.index.wheel_qvel[j]])
 
     def joint_wire(self, arm: str, joint: int) -> PlantJointWire:

@@ -34,6 +34,11 @@ class PlantSettings:
     #: ~2 µs per RK4 step, so off by default).
     visual_geoms: bool = False
     noise: SensorNoise = field(default_factory=SensorNoise)
+    #: Each motor driver's watchdog [ms]: a drive whose controller wrote no torque for this long since its last
+    #: write switches its output off (0 N·m, the motor coasts) until the next write, as a real amplifier does
+    #: when its controller stops refreshing it. 0 = none (the plant alone holds a torque until told otherwise);
+    #: a run sets it from `RunConfig.drive_watchdog_ms`.
+    drive_watchdog_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.0 < self.timestep_s <= 0.01):
@@ -41,8 +46,17 @@ class PlantSettings:
         step_ns = self.timestep_s * 1e9
         if abs(step_ns - round(step_ns)) > 1e-6:
             raise ValueError(f"PlantSettings.timestep_s must be a whole number of ns, got {self.timestep_s!r}")
+        if not self.drive_watchdog_ms >= 0.0 or abs(self.drive_watchdog_ms * 1e6 / step_ns
+                                                     - round(self.drive_watchdog_ms * 1e6 / step_ns)) > 1e-6:
+            raise ValueError(f"PlantSettings.drive_watchdog_ms must be >= 0 and a whole number of physics steps "
+                             f"({step_ns * 1e-6:g} ms), got {self.drive_watchdog_ms!r}")
         if self.integrator not in ("RK4", "Euler", "implicit", "implicitfast"):
             raise ValueError(f"PlantSettings.integrator: unknown MuJoCo integrator {self.integrator!r}")
+
+    @property
+    def drive_watchdog_ns(self) -> int:
+        """The drive watchdog in integer nanoseconds (0: none)."""
+        return int(round(self.drive_watchdog_ms * 1e6))
 
     @property
     def timestep_ns(self) -> int:

@@ -16,7 +16,7 @@ from typing import Any
 from dualarm_hil.component import Job
 from dualarm_hil.realtime.shm import WireBlock
 from dualarm_hil.realtime.shm_wires import JOINTS, NowFn, SharedGripperWire, SharedJointWire, SharedWheelWire
-from dualarm_hil.system.reports import jc_report, planner_report, sensor_reports
+from dualarm_hil.system.reports import jc_report, planner_report, plant_report, sensor_reports
 
 ROLES = ("plant", "planner", "sensors", "joints")
 #: Default shift of the JC ticks after the plant step of the same millisecond: a JC then reads the encoder the
@@ -120,7 +120,8 @@ def host_plant(system: Any, cfg: Any, block: WireBlock, follow: Sequence[str] = 
         rep: dict[str, Any] = {"t_ns": system.plant.t_ns, "rows": len(raw), "drives_applied": host.drives_applied,
                                "contended_reads": sum(h.contended for h in [*block.joint_drive, *block.wheel_drive]),
                                "followed": list(host.follower.joints) if host.follower else [],
-                               "followed_frames": host.follower.frames if host.follower else 0}
+                               "followed_frames": host.follower.frames if host.follower else 0,
+                               **plant_report(system.plant)}
         if out is not None:
             path = out / "plant_samples.npy"
             np.save(path, raw)

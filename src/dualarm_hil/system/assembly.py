@@ -13,7 +13,7 @@ from dualarm_hil.planner.node import JOINTS, PlannerConfig, PlannerNode
 from dualarm_hil.planner.supervision import SupervisionConfig
 from dualarm_hil.planner.velocity import VelocityGains
 from dualarm_hil.plant.plant import Plant
-from dualarm_hil.plant.settings import SensorNoise
+from dualarm_hil.plant.settings import PlantSettings, SensorNoise
 from dualarm_hil.robot.params import ARMS, Robot, build_robot
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.jc_tuning import joint_inertias, pid_gains
@@ -67,7 +67,8 @@ def build_system(cfg: RunConfig) -> System:
     noise = SensorNoise(star_sensor_rad=float(np.deg2rad(cfg.star_sensor_noise_deg)), gyro_rad_s=cfg.gyro_noise_rad_s,
                         camera_position_m=cfg.camera_position_noise_m,
                         camera_angle_rad=float(np.deg2rad(cfg.camera_angle_noise_deg)))
-    plant = Plant(robot, rng=rng.spawn(1)[0], noise=noise)
+    plant = Plant(robot, rng=rng.spawn(1)[0], settings=PlantSettings(noise=noise,
+                                                                      drive_watchdog_ms=cfg.drive_watchdog_ms))
     bus_rng, drift_rng = rng.spawn(2)  # spawned after the plant's stream, which stays as it was
     db = load_database()
     stream_ns = int(round(1e9 / cfg.telemetry_stream_hz)) if cfg.telemetry_stream_hz > 0 else None

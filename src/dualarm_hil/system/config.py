@@ -95,6 +95,11 @@ class RunConfig:
     #: Planner cycles in a row a watched frame may miss before its node counts as lost (2: a loss is detected
     #: within 2 cycles; frame loss studies raise it, or set ``fault_reaction="report"``).
     supervision_misses: int = 2
+    #: Each joint and wheel drive switches its output off when its controller wrote no torque for this long
+    #: [ms] (`PlantSettings.drive_watchdog_ms`; 0 = none): what makes a hung controller's joint coast rather than
+    #: keep its last torque. 250 ms: above this VM's longest hold of a healthy process (~130 ms), so a
+    #: real-time run does not trip it, and about the planner's 0.29 s detection of a lost node.
+    drive_watchdog_ms: float = 250.0
     record_hz: float = 20.0
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -114,7 +119,7 @@ class RunConfig:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("compute_ms", "camera_latency_ms", "gnc_latency_ms", "channel_latency_us",
                      "camera_position_noise_m", "camera_angle_noise_deg", "star_sensor_noise_deg",
-                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s"):
+                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s", "drive_watchdog_ms"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("target_velocity", "target_angular_velocity_deg"):

@@ -61,7 +61,7 @@ def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: 
            until_s: float | None = None) -> dict[str, Any]:
     """Whether the robot stayed safe: no joint beyond its angle limit over the run, and every live joint the
     reaction stopped at rest ``REACTION_S`` after it (a dead or hung JC's joint is not live: it is free, or
-    driven by the last torque)."""
+    driven by the last torque until its drive's watchdog switches it off)."""
     col = {name: i for i, name in enumerate(COLUMNS)}
     if until_s is not None and len(table):
         table = table[table[:, col["t_s"]] <= until_s]
@@ -119,7 +119,8 @@ def fault_sections(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, 
     return {
         "faults": {"injected": injected, "detected": found, "reaction": cfg.fault_reaction,
                    "supervised": bool(sup.get("enabled", False)), "responses": sup.get("responses", []),
-                   "held_arms": sup.get("held_arms", []), "stopped_s": sup.get("stopped_s")},
+                   "held_arms": sup.get("held_arms", []), "stopped_s": sup.get("stopped_s"),
+                   "drive_watchdog_trips": nodes.get("plant", {}).get("drive_trips", [])},
         "safety": safe,
         "captured_degraded": degraded,
         "outcome": outcome(status, captured, degraded, safe["unsafe"], bool(injected), detected_injected),

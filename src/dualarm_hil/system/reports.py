@@ -58,6 +58,12 @@ def sensor_reports(system: Any) -> dict[str, dict[str, Any]]:
 
 
 def node_reports(system: Any) -> dict[str, dict[str, Any]]:
-    """Every CAN node's report, by node name (what the processes of a real-time run report, in one process)."""
+    """Every CAN node's report by node name, and the plant's (what the processes of a real-time run report, in
+    one process)."""
     return {"PLANNER": planner_report(system.planner), **{jc.name: jc_report(jc) for jc in system.joints},
-            **sensor_reports(system)}
+            **sensor_reports(system), "plant": plant_report(system.plant)}
+
+
+def plant_report(plant: Any) -> dict[str, Any]:
+    """What the plant says of a run: the drives its watchdogs switched off (the real-time plant adds its own)."""
+    return {"drive_watchdog_ms": plant.settings.drive_watchdog_ms, "drive_trips": list(plant.drive_trips)}
