@@ -11,7 +11,21 @@ its grid only when a job of it is due there, frames are waiting for it, or the e
 itself (``wakeup()``, `dualarm_hil.component.Wakeup`, asked after each of its steps) has come: its other steps
 would only return, so they are skipped (the component promises that such a step does nothing). The steps that
 do a job are timed per job, a wake-up under its own name (`LockstepExecutor.job_timing`, wall clock; virtual
-time is unaffected).
+time is unaffected). The executor keeps, per such component, the next instant a job of it is due or its
+wake-up comes, so that an idle step costs one comparison and a look at its receive buffer.
+
+A component that says ``coalescible = True`` (the plant) promises that its step only advances it in time: it
+sends nothing, receives nothing, writes no latch of another component, and stepping it at ``t2`` after
+``t1`` equals stepping it at every instant between. With ``LockstepExecutor(channel, coalesce=True)`` its steps
+are then run lazily: an instant where it alone would step (every other component due there skips an idle step)
+runs nothing but the channel, and the owed step, with the latches of that instant, is run just before the next
+instant's first other step. The plant then integrates several 1 ms steps in one ``mj_step(nstep=k)`` call, which
+is bit-identical to k calls because its controls change only at a latch after another component stepped. The
+order of the steps within an instant is unchanged. What this asks of the rest: a latch's commit at an instant
+where only coalescible components stepped must do nothing that a later commit does not redo (true of `Latched`,
+`LatchGroup` and the plant's snapshot), and ``stop`` and ``progress`` must not read a coalescible component's
+state (at such an instant it has not advanced yet). When ``run_until`` returns normally, every owed step has
+been run.
 """
 
 from __future__ import annotations
@@ -72,6 +86,14 @@ class _Slot:
     #: the component's ``wakeup`` method (with declared jobs only), and what it said after the last step
     wakeup: Callable[[], Wakeup | None] | None = None
     wake: Wakeup | None = None
+    #: with declared jobs: the next instant a job is due, and the earlier of it and the wake-up's time (a step
+    #: before ``next_due`` with no frames waiting is idle)
+    next_job: int = 0
+    next_due: int = 0
+    #: a coalescible component (``coalescible = True``, run lazily with ``coalesce=True``), and the time of the
+    #: step it owes from an instant where it alone was due (None: none owed)
+    coalesce: bool = False
+    owed: int | None = None
 
 
 @dataclass(eq=False)
@@ -81,6 +103,19 @@ class _Cohort:
     period_ns: int
     priority: int
     slots: list[_Slot]
+
+
+_NEVER = 1 << 62
+
+
+def next_job_ns(jobs: Sequence[Job], t_ns: int) -> int:
+    """The first instant at or after ``t_ns`` where one of ``jobs`` is due (`Job.due`)."""
+    best = _NEVER
+    for job in jobs:
+        phase, period = job.phase_ns, job.period_ns
+        at = phase if t_ns <= phase else phase + -((phase - t_ns) // period) * period
+        best = min(best, at)
+    return best
 
 
 def _check_timing(component: Component) -> tuple[int, int]:
@@ -111,10 +146,16 @@ class LockstepExecutor:
     (an arbitration at ``t`` includes them).
     """
 
-    def __init__(self, channel: Channel, *, shuffle_ties: np.random.Generator | None = None) -> None:
-        """``shuffle_ties`` (a testing aid) steps the components due at one instant in a random order."""
+    def __init__(self, channel: Channel, *, shuffle_ties: np.random.Generator | None = None,
+                 coalesce: bool = False) -> None:
+        """``shuffle_ties`` (a testing aid) steps the components due at one instant in a random order;
+        ``coalesce`` runs the steps of coalescible components lazily (see the module's rule)."""
         self.channel = channel
         self._shuffle = shuffle_ties
+        self._coalesce = bool(coalesce)
+        #: coalescible slots owing a step, and the instant whose latches are owed with them
+        self._owing: list[_Slot] = []
+        self._latch_owed: int | None = None
         self._heap: list[tuple[int, int, int, _Cohort]] = []
         self._slots: dict[str, _Slot] = {}
         self._latches: list[Callable[[int], object]] = []
@@ -166,6 +207,14 @@ class LockstepExecutor:
                      {job.name: JobTimes() for job in jobs}, wakeup_method(component) if jobs else None)
         if slot.wakeup is not None:
             slot.wake = slot.wakeup()
+        if jobs:
+            slot.next_job = next_job_ns(jobs, first)
+            slot.next_due = min(slot.next_job, slot.wake.t_ns) if slot.wake is not None else slot.next_job
+        if self._coalesce and getattr(component, "coalescible", False) is True:
+            if can_node or jobs:
+                raise ValueError(f"component {component.name!r}: a coalescible component has no CAN port and no "
+                                 "declared jobs (add it with can_node=False)")
+            slot.coalesce = True
         if can_node:
             self.channel.attach(component.name, receive_own=receive_own)
         self._slots[component.name] = slot
@@ -220,6 +269,7 @@ class LockstepExecutor:
         self._started = True
         heap, channel, latches, shuffle = self._heap, self.channel, self._latches, self._shuffle
         take_rx = channel.take_rx
+        owing = self._owing
         instants = steps = frames_sent = idle = 0
         stopped = False
         next_mark = (self._now // progress_every_ns + 1) * progress_every_ns
@@ -236,19 +286,34 @@ class LockstepExecutor:
                 else:
                     channel.settle_before(t)
                     outputs: list[tuple[int, str, Sequence[can.Message]]] = []
+                    lazy: list[_Slot] = []  # coalescible slots due at t, not stepped yet
+                    worked = False  # whether a component other than a coalescible one stepped at t
                     while heap and heap[0][0] == t:
                         cohort = heapq.heappop(heap)[3]
                         slots = cohort.slots
                         if shuffle is not None and len(slots) > 1:
                             slots = [slots[i] for i in shuffle.permutation(len(slots))]
                         for slot in slots:
+                            if slot.coalesce:
+                                lazy.append(slot)
+                                steps += 1
+                                continue
                             rx = take_rx(slot.name) if slot.can_node else []
                             due: tuple[str, ...] = ()
                             if slot.jobs:
-                                due = work_due(slot.jobs, slot.wake, t)
-                                if not due and not rx:
+                                if t >= slot.next_due:
+                                    due = work_due(slot.jobs, slot.wake, t)
+                                    if t >= slot.next_job:
+                                        slot.next_job = next_job_ns(slot.jobs, t + 1)
+                                elif not rx:
                                     idle += 1  # nothing arrived, no job due: the step would only return
                                     continue
+                                if not due and not rx:
+                                    idle += 1
+                                    continue
+                            if owing or lazy:  # the owed steps come first, in their order
+                                self._run_owed(t, lazy)
+                            worked = True
                             start = perf_counter_ns() if due else 0
                             try:
                                 out = slot.component.step(t, rx)
@@ -262,7 +327,8 @@ class LockstepExecutor:
                                         times = slot.times[job] = JobTimes()
                                     times.record(took)
                             if slot.wakeup is not None:
-                                slot.wake = slot.wakeup()
+                                wake = slot.wake = slot.wakeup()
+                                slot.next_due = slot.next_job if wake is None else min(slot.next_job, wake.t_ns)
                             steps += 1
                             if out:
                                 if not isinstance(out, list | tuple) or not slot.can_node:
@@ -270,15 +336,31 @@ class LockstepExecutor:
                                     raise ComponentError(slot.name, t, f"step returned {what}")
                                 outputs.append((slot.priority, slot.name, out))
                         self._push(t + cohort.period_ns, cohort)
-                    if outputs:
-                        outputs.sort(key=lambda item: (item[0], item[1]))
-                        for _, name, frames in outputs:
-                            for frame in frames:
-                                channel.submit(name, t, frame)
-                            frames_sent += len(frames)
-                    channel.advance_to(t)
-                    for commit in latches:
-                        commit(t)
+                    if worked:
+                        if owing or lazy:
+                            self._run_owed(t, lazy)
+                        if outputs:
+                            outputs.sort(key=lambda item: (item[0], item[1]))
+                            for _, name, frames in outputs:
+                                for frame in frames:
+                                    channel.submit(name, t, frame)
+                                frames_sent += len(frames)
+                        channel.advance_to(t)
+                        for commit in latches:
+                            commit(t)
+                    else:  # only coalescible components were due: their steps and the latches are owed
+                        if not lazy:  # nothing at all stepped (every slot idle): the latches run as before
+                            self._run_owed(t, lazy)
+                            channel.advance_to(t)
+                            for commit in latches:
+                                commit(t)
+                        else:
+                            channel.advance_to(t)
+                            for slot in lazy:
+                                if slot.owed is None:
+                                    owing.append(slot)
+                                slot.owed = t
+                            self._latch_owed = t
                     instants += 1
                 self._now = t
                 if progress is not None and t >= next_mark:
@@ -287,6 +369,8 @@ class LockstepExecutor:
                 if stop is not None and stop(t):
                     stopped = True
                     break
+            if owing:
+                self._run_owed(self._now, [])
             if not stopped:
                 self._now = t_end_ns
             if progress is not None:
@@ -297,6 +381,34 @@ class LockstepExecutor:
         finally:
             channel.flush()
         return RunStats(self._now, instants, steps, frames_sent, stopped, idle)
+
+    def _run_owed(self, t_ns: int, lazy: list[_Slot]) -> None:
+        """Run what coalescible components owe before another step at ``t_ns``: each one's step owed from earlier
+        instants (one step to its last owed time covers them all) and those instants' latches at the last of
+        them, then the steps ``lazy`` are due at ``t_ns`` itself (their latches come with the instant's)."""
+        owing = self._owing
+        if owing:
+            for slot in owing:
+                assert slot.owed is not None
+                self._step_lazy(slot, slot.owed)
+                slot.owed = None
+            owing.clear()
+            t_latch, self._latch_owed = self._latch_owed, None
+            assert t_latch is not None
+            for commit in self._latches:
+                commit(t_latch)
+        for slot in lazy:
+            self._step_lazy(slot, t_ns)
+        lazy.clear()
+
+    @staticmethod
+    def _step_lazy(slot: _Slot, t_ns: int) -> None:
+        try:
+            out = slot.component.step(t_ns, [])
+        except Exception as exc:
+            raise ComponentError(slot.name, t_ns, f"step raised {exc!r}") from exc
+        if out:
+            raise ComponentError(slot.name, t_ns, "step returned frames but has no CAN port")
 
     def close(self) -> None:
         """Flush and close the channel's log."""

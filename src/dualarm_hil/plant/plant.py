@@ -45,6 +45,10 @@ class Plant:
     """The physical world of the emulator: MuJoCo model + state, wires, sensors and gripper welds."""
 
     name = "plant"
+    #: its step only integrates up to ``t_ns`` (no frames, no wires of others): the lockstep executor may run a
+    #: run of its idle instants as one step (`dualarm_hil.executors.lockstep`, ``coalesce=True``); its latch
+    #: is a snapshot that the next latch redoes, and the controls it hands to MuJoCo change only at a latch
+    coalescible = True
 
     def __init__(
         self,

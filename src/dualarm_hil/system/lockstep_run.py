@@ -83,7 +83,7 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
         out_dir.mkdir(parents=True, exist_ok=True)
     system = build_system(cfg)
     channel = make_channel(cfg, None if out_dir is None else out_dir / "bus.log", system.bus_rng, listeners)
-    ex = LockstepExecutor(channel)
+    ex = LockstepExecutor(channel, coalesce=True)  # the plant's idle instants run as one mj_step call
     ex.add(system.plant, can_node=False, priority=-1)
     recorder = Recorder(system.plant, period_ns=int(round(1e9 / cfg.record_hz)))
     ex.add(recorder, can_node=False, priority=-2)
