@@ -305,6 +305,8 @@ class LockstepExecutor:
                                     due = work_due(slot.jobs, slot.wake, t)
                                     if t >= slot.next_job:
                                         slot.next_job = next_job_ns(slot.jobs, t + 1)
+                                    wake = slot.wake
+                                    slot.next_due = slot.next_job if wake is None else min(slot.next_job, wake.t_ns)
                                 elif not rx:
                                     idle += 1  # nothing arrived, no job due: the step would only return
                                     continue
