@@ -433,9 +433,14 @@ class PlannerNode(NodeBase):
     @property
     def done(self) -> bool:
         """True when every mission arm has captured its handle (every arm not held, in a degraded run)."""
-        captured = self.plan_state.captured
-        open_arms = [k for k in self.mission_arms if k not in self.held_arms]
-        return bool(open_arms) and all(k in captured for k in open_arms)
+        captured, held = self.plan_state.captured, self.held_arms  # asked after every instant: no list built
+        any_open = False
+        for k in self.mission_arms:
+            if k not in held:
+                if k not in captured:
+                    return False
+                any_open = True
+        return any_open
 
     @property
     def degraded(self) -> bool:

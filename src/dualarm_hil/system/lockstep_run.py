@@ -26,6 +26,7 @@ from dualarm_hil.system.recorder import Recorder
 from dualarm_hil.system.reports import node_reports
 from dualarm_hil.system.run_summary import FAULT_SETTLE_NS, SETTLE_NS, build_summary, job_summary, write_run_folder
 from dualarm_hil.system.summary import bus_summary, true_pose_at_close
+from firmware_sim.states import State
 
 Array = NDArray[np.float64]
 ProgressFn = Callable[[float, float], None]
@@ -95,12 +96,15 @@ def run_capture(cfg: RunConfig, *, out_dir: Path | None = None, progress: Progre
     done_at: list[int] = []
     all_held_since: list[int] = []
 
-    def stop(t_ns: int) -> bool:
-        if planner.done and not done_at:
+    joints = system.joints
+    safe_hold = State.SAFE_HOLD
+
+    def stop(t_ns: int) -> bool:  # asked after every instant: the cheap tests first
+        if not done_at and planner.done:
             done_at.append(t_ns)
         if planner.stopped_ns is not None:  # stopped on a fault: let the joints come to rest, then end
             return t_ns >= planner.stopped_ns + FAULT_SETTLE_NS
-        if all(jc.state.name == "SAFE_HOLD" for jc in system.joints):  # every JC stopped itself (planner lost)
+        if joints[0].state is safe_hold and all(jc.state is safe_hold for jc in joints):  # every JC stopped
             all_held_since[:] = all_held_since or [t_ns]
             if t_ns >= all_held_since[0] + FAULT_SETTLE_NS:
                 return True
