@@ -5,6 +5,13 @@ Prints, per case, the simulated and wall time of a whole capture, the time of on
 plus its `_plan`, median and max), and for case dual the time spent solving joint rates (factorisation plus
 solve) with the decomposed method against the full GJM (Eq. 35), each in its own run.
 Run: python3 benchmarks/bench_capture.py [--repeat N]
+
+``--ratio`` prints instead the figure of issue #16 for each case and method: the run's speed against the
+physics-only speed, both measured in this process (``mj_step`` of the same model alone, 1000 steps a simulated
+second, best of 3 batches of 2000 before each run, the best of them kept), best of ``--repeat`` runs, with the
+machine yardstick and the load average:
+
+    python3 benchmarks/bench_capture.py --ratio --repeat 3
 """
 
 from __future__ import annotations
@@ -60,10 +67,38 @@ def timed_run(cfg: RunConfig) -> dict:
     return {"summary": s, "plan": [plan_by_cycle[c] for c in cycles], "solve": [solve_by_cycle[c] for c in cycles]}
 
 
+def ratio(repeat: int) -> None:
+    """Print, per case and method, the best run's speed as a fraction of the physics-only speed (issue #16)."""
+    import os
+
+    from benchmarks.profile_run import mj_step_us, yardstick_us
+
+    print(f"yardstick: numpy x + x on (2, 6, 3) = {yardstick_us():.2f} µs; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    configs = (("dual / decomposed", RunConfig(case="dual")), ("dual / gjm", RunConfig(case="dual", method="gjm")),
+               ("balance / decomposed", RunConfig(case="balance")),
+               ("balance / gjm", RunConfig(case="balance", method="gjm")))
+    for label, cfg in configs:
+        mj, runs = float("inf"), []
+        for _ in range(repeat):  # the physics timed beside each run: both see the same load, best of each kept
+            mj = min(mj, mj_step_us(cfg, repeat=3))
+            runs.append(run_capture(cfg, plots=False).summary)
+        best = min(runs, key=lambda s: s["wall_time_s"])
+        per_s = [s["wall_time_s"] / s["sim_time_s"] * 1e3 for s in runs]
+        print(f"{label:21s} capture {best['capture_time_s']} s | mj_step alone {mj:.1f} µs = x{1e3 / mj:.0f} real "
+              f"time | run x{best['real_time_factor']:.1f} ({min(per_s):.1f} ms per simulated second; all "
+              f"{', '.join(f'{x:.1f}' for x in per_s)}) | ratio {mj / min(per_s):.2f} (best of {repeat}), "
+              f"{', '.join(f'{mj / x:.2f}' for x in per_s)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=1, help="runs per configuration (the best wall time is kept)")
+    ap.add_argument("--ratio", action="store_true", help="the run's speed against the physics-only speed (#16)")
     args = ap.parse_args()
+    if args.ratio:
+        ratio(args.repeat)
+        return
     rows = {}
     configs = (("dual / decomposed", RunConfig(case="dual")), ("dual / gjm", RunConfig(case="dual", method="gjm")),
                ("balance", RunConfig(case="balance")))
