@@ -14,6 +14,7 @@ from dualarm_hil.robot.params import ARMS
 from dualarm_hil.robot.rotations import euler_zyx_from_matrix, rotation_angle
 
 Array = NDArray[np.float64]
+_EYE3 = np.eye(3)
 
 #: Column names of trajectories.csv, in order (docs/run-output.md describes each).
 COLUMNS: tuple[str, ...] = (
@@ -45,25 +46,29 @@ class Recorder:
         self.rows: list[Array] = []
 
     def sample(self, t_ns: int) -> Array:
-        """One row of COLUMNS from the plant's current state."""
+        """One row of COLUMNS from the plant's current state.
+
+        Built with one ``np.concatenate`` of the arrays the plant returns: a list of ~100 numpy scalars turned
+        into an array cost more than all the kinematics of a sample (the values are the same floats)."""
         p = self.plant
+        ix = p.index
         r0, A0 = p.base_pose()
-        row = [t_ns / 1e9, *r0, *np.rad2deg(euler_zyx_from_matrix(A0))]
         force = p.data.actuator_force
-        row += list(p.joint_angles()) + list(p.joint_rates()) + list(force[list(p.index.joint_actuators)])
         rel, ang, eo = [], [], []
         for k in ARMS:
             r_eh, A_eh = p.handle_in_ee(k)
-            rel += list(r_eh)
+            rel.append(r_eh)
             ang.append(float(np.rad2deg(rotation_angle(A_eh))))
-            eo.append(float(np.linalg.norm(orientation_error(np.eye(3), A_eh))))
-        row += rel + ang + eo
-        row += list(p.wheel_speeds()) + list(force[list(p.index.wheel_actuators)])
+            eo.append(float(np.linalg.norm(orientation_error(_EYE3, A_eh))))
         P, L = p.momentum(include_target=True)
-        row += list(P) + list(L)
         r_t, A_t = p.state.target_pose()
-        row += [*r_t, *np.rad2deg(euler_zyx_from_matrix(A_t))]
-        return np.array(row, dtype=float)
+        return np.concatenate((
+            (t_ns / 1e9,), r0, np.rad2deg(euler_zyx_from_matrix(A0)),
+            p.joint_angles(), p.joint_rates(), force[ix.joint_actuators],
+            *rel, ang, eo,
+            p.wheel_speeds(), force[ix.wheel_actuators],
+            P, L, r_t, np.rad2deg(euler_zyx_from_matrix(A_t)),
+        ), dtype=float)
 
     def step(self, t_ns: int, rx: Sequence[can.Message]) -> list[can.Message]:
         """Sample; the recorder sends nothing."""
