@@ -36,6 +36,7 @@ _TORQUE_SAT, _TRACKING, _ESTOP, _ENCODER = int(Fault.TORQUE_SAT), int(Fault.TRAC
 LATCHED = _WATCHDOG | _ESTOP | _ENCODER
 _FAULT_SIGNALS = tuple((int(bit), name) for bit, name in FAULT_SIGNALS.items())
 _IDLE, _TRACK, _HOLD, _RESET = int(Mode.IDLE), int(Mode.TRACK), int(Mode.HOLD), int(Mode.RESET)
+_BOOT = State.BOOT
 
 
 @dataclass
@@ -93,6 +94,8 @@ class JointController:
         self._stream_every = cfg.stream_period_ns // cfg.period_ns if cfg.stream_period_ns else 0
         self._tracking_fault = cfg.tracking_fault_rad
         self._on_receipt = cfg.activation == "on_receipt"
+        self._q_lo, self._q_hi = cfg.angle_limits_rad  # the reference's limits (`_limited`), looked up once
+        self._vmax = cfg.rate_limit_rad_s
 
         self.state = State.BOOT
         self.faults = 0  # latched Fault bits (an int)
@@ -173,11 +176,16 @@ class JointController:
     # -- control ----------------------------------------------------------------------------------------------
     def _control(self, local: int) -> None:
         faults = 0
-        if self.state is State.BOOT or self.faults & _ENCODER:
+        if self.state is _BOOT or self.faults & _ENCODER:
             tau = 0.0  # nothing to hold with: no torque
             self.q_ref, self.v_ref = self.q, 0.0
         else:
-            q_ref, v_ref, a_ref = self._limited(*self.segment.evaluate(local))
+            # `_limited`, inlined: this runs 2400 times a simulated second
+            q_ref, v_ref, a_ref = self.segment.evaluate(local)
+            vmax = self._vmax
+            if not (self._q_lo <= q_ref <= self._q_hi and -vmax <= v_ref <= vmax):
+                self.stats.reference_limited += 1
+                q_ref, v_ref, a_ref = self._cut(q_ref, v_ref)
             tau, saturated = self.pid.update(q_ref, v_ref, a_ref, self.q, self.v)
             self.q_ref, self.v_ref = q_ref, v_ref
             if saturated:

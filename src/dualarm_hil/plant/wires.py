@@ -56,9 +56,11 @@ class PlantJointWire:
 
     def write_torque(self, torque_nm: float) -> None:
         """Command the motor torque [N·m], saturated at the joint's limit; applied from the next latch on."""
-        tau = _finite(torque_nm, self._what)
+        tau = float(torque_nm)  # `_finite`, inlined: 2400 writes a simulated second
+        if not math.isfinite(tau):
+            raise ValueError(f"{self._what} must be a finite number, got {torque_nm!r}")
         lim = self.torque_limit_nm
-        self._command(self._actuator, min(max(tau, -lim), lim))
+        self._command(self._actuator, -lim if tau < -lim else lim if tau > lim else tau)
 
     def latch(self) -> None:
         """Hand the pending torque to the physics and sample the encoder (this wire only)."""
