@@ -154,12 +154,104 @@ def breakdown(cfg: RunConfig) -> None:
     print(f"  inside mujoco.mj_step during the run: {mj_in_run / 1e6 / sim_s:.2f} ms per simulated second")
 
 
+def against_t_max(case: str, t_maxes: tuple[float, ...], repeat: int = 3) -> None:
+    """A run's wall time against ``--t-max`` (runs that end at t_max, before the capture), best of ``repeat``, and
+    the time it spends outside ``run_until`` (building the system, the summary): the per-run overhead of issue
+    #16's item 4."""
+    print(f"wall time against t_max (case {case}, best of {repeat}; 'run' is run_until alone, 'whole' the whole "
+          "run_capture):")
+    for t_max in t_maxes:
+        cfg = RunConfig(case=case, t_max_s=t_max)
+        best: tuple[float, dict[str, Any]] | None = None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            summary = run_capture(cfg, plots=False).summary
+            took = time.perf_counter() - t0
+            if best is None or summary["wall_time_s"] < best[1]["wall_time_s"]:
+                best = (took, summary)
+        assert best is not None
+        whole, s = best
+        print(f"  t_max {t_max:5.1f} s: sim {s['sim_time_s']:6.2f} s, run {s['wall_time_s']:6.3f} s "
+              f"({s['wall_time_s'] / s['sim_time_s'] * 1e3:5.1f} ms per simulated second), whole "
+              f"{whole:6.3f} s, outside run_until {(whole - s['wall_time_s']) * 1e3:5.0f} ms")
+    cfg = RunConfig(case=case)
+    for label in ("first", "again"):
+        t0 = time.perf_counter()
+        build_system(cfg)
+        print(f"  build_system ({label} in this process; model, MJCF, 12 JCs, DBC): "
+              f"{(time.perf_counter() - t0) * 1e3:.0f} ms")
+
+
+def _point_run(point: Any) -> dict[str, Any]:
+    """A sweep worker's run of one point (`sweep.rows.run_point`), with the worker's peak memory after it."""
+    import os
+    import resource
+
+    from dualarm_hil.sweep.rows import run_point
+
+    t0 = time.perf_counter()
+    row, _ = run_point(point)
+    return {"pid": os.getpid(), "whole_s": time.perf_counter() - t0, "run_s": row["wall_time_s"],
+            "status": row["status"], "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def sweep_points(case: str, n: int) -> list[Any]:
+    """``n`` runs of ``case``, one per seed, as a sweep's grid points."""
+    from dualarm_hil.sweep.grid import GridPoint
+
+    return [GridPoint(i, case, "seed", i, i, RunConfig(case=case, seed=i)) for i in range(n)]
+
+
+def sweep_rate(case: str, n: int, workers: tuple[int, ...]) -> None:
+    """Runs per minute of an ``n``-run sweep on a local spawned pool and on a Dask LocalCluster (processes, one
+    thread each), pool start included, and each worker's peak memory."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    points = sweep_points(case, n)
+    print(f"sweep of {n} runs of case {case} (seeds 0..{n - 1}), pool start included:")
+    for backend in ("local", "dask"):
+        for w in workers:
+            t0 = time.perf_counter()
+            if backend == "local":
+                ctx = multiprocessing.get_context("spawn")
+                with ProcessPoolExecutor(max_workers=w, mp_context=ctx) as pool:
+                    results = list(pool.map(_point_run, points))
+            else:
+                from dask.distributed import Client, LocalCluster
+
+                with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=":0") as lc, \
+                        Client(lc) as client:
+                    results = client.gather([client.submit(_point_run, p, pure=False) for p in points])
+            wall = time.perf_counter() - t0
+            mem: dict[int, float] = {}
+            for r in results:
+                mem[r["pid"]] = max(mem.get(r["pid"], 0.0), r["maxrss_mb"])
+            per_run = [r["whole_s"] for r in results]
+            over = [r["whole_s"] - r["run_s"] for r in results]
+            print(f"  {backend:5s} {w} worker(s): {wall:6.1f} s = {n / wall * 60:5.1f} runs per minute; a run "
+                  f"{min(per_run):.2f}-{max(per_run):.2f} s in its worker, of which outside run_until "
+                  f"{min(over) * 1e3:.0f}-{max(over) * 1e3:.0f} ms; peak memory per worker "
+                  f"{', '.join(f'{m:.0f}' for m in sorted(mem.values()))} MB; "
+                  f"{sum(r['status'] == 'completed' for r in results)}/{n} completed")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", choices=["dual", "balance", "both"], default="both")
     ap.add_argument("--method", choices=["decomposed", "gjm", "both"], default="decomposed")
+    ap.add_argument("--scaling", action="store_true",
+                    help="instead of the breakdown: wall time against t_max, a sweep's runs per minute against workers")
+    ap.add_argument("--runs", type=int, default=6, help="runs of the --scaling sweep (case balance)")
     args = ap.parse_args()
     print(f"yardstick: numpy x + x on (2, 6, 3) = {yardstick_us():.2f} µs")
+    if args.scaling:
+        import os
+
+        print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        against_t_max("dual", (2.0, 5.0, 10.0, 20.0))
+        sweep_rate("balance", args.runs, (1, 2))
+        return
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
     methods = ("decomposed", "gjm") if args.method == "both" else (args.method,)
     for case in cases:
