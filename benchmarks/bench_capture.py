@@ -9,7 +9,7 @@ Run: python3 benchmarks/bench_capture.py [--repeat N]
 ``--ratio`` prints instead the figure of issue #16 for each case and method: the run's speed against the
 physics-only speed, both measured in this process (``mj_step`` of the same model alone, 1000 steps a simulated
 second, best of 3 batches of 2000 before each run, the best of them kept), best of ``--repeat`` runs, with the
-machine yardstick and the load average:
+machine yardstick and the load average, by the wall clock and by CPU time:
 
     python3 benchmarks/bench_capture.py --ratio --repeat 3
 """
@@ -68,7 +68,10 @@ def timed_run(cfg: RunConfig) -> dict:
 
 
 def ratio(repeat: int) -> None:
-    """Print, per case and method, the best run's speed as a fraction of the physics-only speed (issue #16)."""
+    """Print, per case and method, the best run's speed as a fraction of the physics-only speed (issue #16).
+
+    Both by the wall clock and by the process's CPU time: on a machine shared with other work the wall clock
+    also counts the time the process waited for a core, which the CPU time leaves out for both figures."""
     import os
 
     from benchmarks.profile_run import mj_step_us, yardstick_us
@@ -79,16 +82,20 @@ def ratio(repeat: int) -> None:
                ("balance / decomposed", RunConfig(case="balance")),
                ("balance / gjm", RunConfig(case="balance", method="gjm")))
     for label, cfg in configs:
-        mj, runs = float("inf"), []
+        mj = mj_cpu = float("inf")
+        wall: list[float] = []
+        cpu: list[float] = []
         for _ in range(repeat):  # the physics timed beside each run: both see the same load, best of each kept
             mj = min(mj, mj_step_us(cfg, repeat=3))
-            runs.append(run_capture(cfg, plots=False).summary)
-        best = min(runs, key=lambda s: s["wall_time_s"])
-        per_s = [s["wall_time_s"] / s["sim_time_s"] * 1e3 for s in runs]
-        print(f"{label:21s} capture {best['capture_time_s']} s | mj_step alone {mj:.1f} µs = x{1e3 / mj:.0f} real "
-              f"time | run x{best['real_time_factor']:.1f} ({min(per_s):.1f} ms per simulated second; all "
-              f"{', '.join(f'{x:.1f}' for x in per_s)}) | ratio {mj / min(per_s):.2f} (best of {repeat}), "
-              f"{', '.join(f'{mj / x:.2f}' for x in per_s)}")
+            mj_cpu = min(mj_cpu, mj_step_us(cfg, repeat=3, clock=time.process_time_ns))
+            c0 = time.process_time()
+            s = run_capture(cfg, plots=False).summary
+            cpu.append((time.process_time() - c0) / s["sim_time_s"] * 1e3)  # the whole run_capture
+            wall.append(s["wall_time_s"] / s["sim_time_s"] * 1e3)  # run_until alone (the summary's wall time)
+        print(f"{label:21s} capture {s['capture_time_s']} s | wall: mj_step alone {mj:.1f} µs, run "
+              f"{min(wall):.1f} ms per simulated second (x{1e3 / min(wall):.1f} real time), ratio "
+              f"{mj / min(wall):.2f} (best of {repeat}; each {', '.join(f'{mj / x:.2f}' for x in wall)}) | CPU: "
+              f"mj_step {mj_cpu:.1f} µs, run {min(cpu):.1f} ms, ratio {mj_cpu / min(cpu):.2f}")
 
 
 def main() -> None:

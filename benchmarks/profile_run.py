@@ -39,11 +39,13 @@ def yardstick_us() -> float:
     return min(timeit.repeat(lambda: x + x, number=20000, repeat=7)) / 20000 * 1e6
 
 
-def mj_step_us(cfg: RunConfig, *, repeat: int = 5, number: int = 2000) -> float:
+def mj_step_us(cfg: RunConfig, *, repeat: int = 5, number: int = 2000,
+               clock: Callable[[], int] = time.perf_counter_ns) -> float:
     """One ``mj_step`` of the run's plant model, alone [µs], best of ``repeat`` batches of ``number`` single steps.
 
     The plant starts as the run does (no weld active, so the constraint stage is off); each batch starts from the
-    same state so that the batches are alike."""
+    same state so that the batches are alike. ``clock`` is the wall clock, or ``time.process_time_ns`` for the
+    process's CPU time (what a machine shared with other work measures more steadily)."""
     plant = build_system(cfg).plant
     m, d = plant.model, plant.data
     qpos, qvel = d.qpos.copy(), d.qvel.copy()
@@ -51,10 +53,10 @@ def mj_step_us(cfg: RunConfig, *, repeat: int = 5, number: int = 2000) -> float:
     for _ in range(repeat):
         d.qpos[:], d.qvel[:] = qpos, qvel
         step = mujoco.mj_step
-        t0 = time.perf_counter_ns()
+        t0 = clock()
         for _ in range(number):
             step(m, d)
-        best = min(best, (time.perf_counter_ns() - t0) / number / 1e3)
+        best = min(best, (clock() - t0) / number / 1e3)
     return best
 
 
