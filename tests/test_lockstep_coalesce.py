@@ -59,6 +59,19 @@ class Reader:
         return []
 
 
+class LiveReader:
+    """Reads the integrator's live state, stepped before it in an instant (priority -2, as the recorder is)."""
+
+    def __init__(self, period_ns: int, plant: Integrator) -> None:
+        self.name, self.period_ns, self.phase_ns = "live", period_ns, 0
+        self.plant = plant
+        self.seen: list[tuple[int, int, int]] = []
+
+    def step(self, t_ns: int, rx: list[can.Message]) -> list[can.Message]:
+        self.seen.append((t_ns, self.plant.x, self.plant.t_ns))
+        return []
+
+
 class JobbedReader(Reader):
     """A Reader stepped only where its job is due or frames wait."""
 
@@ -66,12 +79,16 @@ class JobbedReader(Reader):
         return self._jobs or ()
 
 
-def run(coalesce: bool, plant_ms: int, readers: list[tuple[int, int, bool, int]], t_end_ms: int):
+def run(coalesce: bool, plant_ms: int, readers: list[tuple[int, int, bool, int]], t_end_ms: int,
+        live_ms: int = 0):
     plant = Integrator(plant_ms * MS)
     log = io.StringIO()
     ex = LockstepExecutor(IdealChannel(latency_ns=MS // 3, log=log), coalesce=coalesce)
     ex.add(plant, can_node=False, priority=-1)
-    rs = []
+    rs: list = []
+    if live_ms:
+        rs.append(LiveReader(live_ms * MS, plant))
+        ex.add(rs[0], can_node=False, priority=-2)
     for i, (period, phase, jobbed, send) in enumerate(readers):
         cls = JobbedReader if jobbed else Reader
         r = cls(f"r{i}", period * MS, phase * MS, plant, jobbed=jobbed, send_every=send)
@@ -89,12 +106,13 @@ def run(coalesce: bool, plant_ms: int, readers: list[tuple[int, int, bool, int]]
     readers=st.lists(st.tuples(st.sampled_from([2, 4, 5, 6]), st.integers(0, 3), st.booleans(),
                                st.sampled_from([0, 1, 3])), min_size=1, max_size=4),
     t_end_ms=st.integers(1, 60),
+    live=st.sampled_from([0, 3, 7]),
 )
-def test_coalesced_runs_equal_plain_runs(plant_ms, readers, t_end_ms) -> None:
+def test_coalesced_runs_equal_plain_runs(plant_ms, readers, t_end_ms, live) -> None:
     readers = [(p * plant_ms, ph * plant_ms, j, s) for p, ph, j, s in readers]  # the readers on the plant's grid
-    plain = run(False, plant_ms, readers, t_end_ms)
-    lazy = run(True, plant_ms, readers, t_end_ms)
-    assert lazy[0] == plain[0]  # every reader saw the same snapshots at the same instants
+    plain = run(False, plant_ms, readers, t_end_ms, live * plant_ms)
+    lazy = run(True, plant_ms, readers, t_end_ms, live * plant_ms)
+    assert lazy[0] == plain[0]  # every reader saw the same snapshots (the live one: states) at the same instants
     assert lazy[1] == plain[1]  # the integrator ends in the same state
     assert lazy[2] == plain[2]  # the same RunStats (instants, steps, frames, idle)
     assert lazy[3] == plain[3]  # the same frame log
