@@ -165,17 +165,20 @@ def against_t_max(case: str, t_maxes: tuple[float, ...], repeat: int = 3) -> Non
     for t_max in t_maxes:
         cfg = RunConfig(case=case, t_max_s=t_max)
         best: tuple[float, dict[str, Any]] | None = None
+        cpu = float("inf")
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             summary = run_capture(cfg, plots=False).summary
             took = time.perf_counter() - t0
+            cpu = min(cpu, time.process_time() - c0)
             if best is None or summary["wall_time_s"] < best[1]["wall_time_s"]:
                 best = (took, summary)
         assert best is not None
         whole, s = best
         print(f"  t_max {t_max:5.1f} s: sim {s['sim_time_s']:6.2f} s, run {s['wall_time_s']:6.3f} s "
               f"({s['wall_time_s'] / s['sim_time_s'] * 1e3:5.1f} ms per simulated second), whole "
-              f"{whole:6.3f} s, outside run_until {(whole - s['wall_time_s']) * 1e3:5.0f} ms")
+              f"{whole:6.3f} s, outside run_until {(whole - s['wall_time_s']) * 1e3:5.0f} ms | CPU of the whole "
+              f"{cpu:6.3f} s ({cpu / s['sim_time_s'] * 1e3:5.1f} ms per simulated second)")
     cfg = RunConfig(case=case)
     for label in ("first", "again"):
         t0 = time.perf_counter()
@@ -244,7 +247,7 @@ def main() -> None:
     ap.add_argument("--method", choices=["decomposed", "gjm", "both"], default="decomposed")
     ap.add_argument("--scaling", action="store_true",
                     help="instead of the breakdown: wall time against t_max, a sweep's runs per minute against workers")
-    ap.add_argument("--runs", type=int, default=6, help="runs of the --scaling sweep (case balance)")
+    ap.add_argument("--runs", type=int, default=6, help="runs of the --scaling sweep (case balance; 0: no sweep)")
     args = ap.parse_args()
     print(f"yardstick: numpy x + x on (2, 6, 3) = {yardstick_us():.2f} µs")
     if args.scaling:
@@ -252,7 +255,8 @@ def main() -> None:
 
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         against_t_max("dual", (2.0, 5.0, 10.0, 20.0))
-        sweep_rate("balance", args.runs, (1, 2))
+        if args.runs:
+            sweep_rate("balance", args.runs, (1, 2))
         return
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
     methods = ("decomposed", "gjm") if args.method == "both" else (args.method,)
