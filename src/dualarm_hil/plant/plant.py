@@ -49,7 +49,8 @@ class Plant:
     name = "plant"
     #: its step only integrates up to ``t_ns`` (no frames, no wires of others): the lockstep executor may run a
     #: run of its idle instants as one step (`dualarm_hil.executors.lockstep`, ``coalesce=True``); its latch
-    #: is a snapshot that the next latch redoes, and the controls it hands to MuJoCo change only at a latch
+    #: is a snapshot that the next latch redoes, and the controls it hands to MuJoCo change only at a latch or
+    #: at a drive watchdog's instant, which `advance` steps to in either case
     coalescible = True
 
     def __init__(
