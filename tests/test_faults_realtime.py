@@ -52,6 +52,10 @@ def test_a_hung_or_dead_jc_process_is_detected_and_the_run_stops_on_it(tmp_path,
     assert not s["safety"]["unsafe"] and "JC_A3" not in s["safety"]["live_joints_checked"]
     stopped = {n for n, jc in s["joint_controllers"].items() if jc["state"] == "SAFE_HOLD"}
     assert stopped >= {f"JC_{j}" for j in ("A1", "A2", "A4", "A5", "A6", "B1", "B2", "B3", "B4", "B5", "B6")}
+    # the plant process switched JC_A3's drive off once its writes stopped (250 ms after the last one in bus
+    # time; the exact instant is pinned in lockstep, tests/test_faults_lockstep.py)
+    a3 = [d["t_s"] for d in s["faults"]["drive_watchdog_trips"] if d["drive"] == "JC_A3"]
+    assert len(a3) == 1 and ONSET_S < a3[0] < s["sim_time_s"]
 
 
 @pytest.mark.slow

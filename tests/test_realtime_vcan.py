@@ -83,8 +83,10 @@ def test_realtime_dual_capture_on_vcan0_matches_lockstep_and_candump_records_eve
         # The subject here is the vcan0 transport and the capture it carries. Inside the TCG guest the loops run
         # seconds late (JC lateness p99 7.3 s of bus time at time scale 20), so frames miss their planning
         # windows and supervision, rightly, stops the run (fault_stop, seen in CI on 2026-12-17): it only
-        # reports here.
-        cfg = RunConfig(case="dual", fault_reaction="report" if IN_VM else "stop")
+        # reports here. For the same reason the drives' watchdogs (250 ms of bus time) would rightly switch
+        # late JCs' drives off: none there.
+        cfg = RunConfig(case="dual", fault_reaction="report" if IN_VM else "stop",
+                        drive_watchdog_ms=0.0 if IN_VM else RunConfig().drive_watchdog_ms)
         baseline = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", BASELINE],
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
