@@ -70,14 +70,26 @@ def test_case_balance_holds_the_base_attitude_and_its_wheels_reach_their_torque_
     # paper: 0.75 deg; ours 0.035 deg (docs/reproduction.md)
     assert s["max_base_attitude_deviation_deg"] == pytest.approx(0.03544, rel=0.05)
     lo, hi = s["rw_torque_nm"]
-    # the peak wheel torque saturates at the controller's 2 N m limit (the paper's stays in [-0.75, 0.85] N m)
-    assert lo == pytest.approx(-1.9395, rel=0.03) and hi == pytest.approx(2.0, abs=1e-9)
+    # the peak wheel torque saturates at the controller's 2 N m limit (the paper's stays in [-0.75, 0.85] N m);
+    # -1.864 N m since Eq. (78) is held at position level by default (it was -1.9395 with Eq. 77 alone)
+    assert lo == pytest.approx(-1.864, rel=0.03) and hi == pytest.approx(2.0, abs=1e-9)
 
 
 @pytest.mark.slow
-def test_case_balance_base_drifts_only_along_the_half_turn_axis(runs):
-    """docs/robot-model.md: with a half-turn mount Eq. (76) fails in y only, so the base moves in y alone."""
-    dx, dy, dz = runs["balance"][0].summary["base_position_change_m"]
+def test_case_balance_keeps_the_base_cm_within_the_papers_bound(runs):
+    """Sect. 4.3: the base CM varies by less than 6e-5 m; ours 8.6 µm with Eq. (78) held by feedback."""
+    s = runs["balance"][0].summary
+    assert s["config"]["balance_feedback"] is True
+    assert s["max_base_position_deviation_m"] < 6e-5
+    assert s["max_base_position_deviation_m"] == pytest.approx(8.65e-6, rel=0.1)  # regression pin
+
+
+@pytest.mark.slow
+def test_case_balance_base_drifts_only_along_the_half_turn_axis_without_the_feedback():
+    """docs/robot-model.md: with a half-turn mount Eq. (76) fails in y only, so with Eq. (77) alone (no
+    position-level feedback) the base moves in y alone."""
+    s = run_capture(RunConfig(case="balance", balance_feedback=False)).summary
+    dx, dy, dz = s["base_position_change_m"]
     assert abs(dx) < 1e-6 and abs(dz) < 1e-6  # 6e-9 and 1e-8 m at 0987778
     assert dy == pytest.approx(-5.437e-3, rel=0.03)  # regression pin of 0987778 (paper: < 6e-5 m, docs explain)
 

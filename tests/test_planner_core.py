@@ -22,7 +22,7 @@ from dualarm_hil.planner.core import (
     prepare,
     update_handle,
 )
-from dualarm_hil.planner.inverse import SolveStats
+from dualarm_hil.planner.inverse import SolveStats, arms_first_moment
 from dualarm_hil.planner.joint_rates import limited_rates
 from dualarm_hil.robot.kinematics import robot_fk
 from dualarm_hil.robot.momentum import generalized_jacobian, momentum
@@ -239,15 +239,27 @@ def test_the_wheels_carry_the_opposite_of_the_arms_angular_momentum(balance: Rob
 
 
 def test_eq77_moves_the_balance_arm_as_the_mission_arm(balance: Robot) -> None:
-    plan = first_plan(balance, PlannerConfig(case="balance"))
+    plan = first_plan(balance, PlannerConfig(case="balance", balance_feedback=False))
     np.testing.assert_array_equal(plan.rates[6:], plan.rates[:6])
     assert plan.modes == (TRACK,) * 12
+
+
+def test_the_default_balance_plan_keeps_the_arms_first_moment_at_its_next_knot(balance: Robot) -> None:
+    # Eq. (78) at position level (the default): arm-a as planned, arm-b the least change from Eq. (77) that keeps
+    # M_a r_Σ^a + M_b r_Σ^b at Θ_d(t + Δt) where it was at Θ0 (Eq. 77 alone moves it along y)
+    plan = first_plan(balance, PlannerConfig(case="balance"))
+    plain = first_plan(balance, PlannerConfig(case="balance", balance_feedback=False))
+    np.testing.assert_array_equal(plan.rates[:6], plain.rates[:6])
+    c0 = arms_first_moment(balance, balance.theta0)[0]
+    np.testing.assert_allclose(arms_first_moment(balance, plan.angles)[0], c0, atol=1e-9)
+    assert np.abs(arms_first_moment(balance, plain.angles)[0] - c0).max() > 1e-4
 
 
 def test_eq78_keeps_the_arms_linear_momentum_zero_when_no_rate_is_limited(balance: Robot) -> None:
     # Eq. (78) in rate form: J_Tw^a Θ̇^a + J_Tw^b Θ̇^b = 0, the arms' CM (so the base's) stays put. Within the limit
     # only: the limit cuts each arm's rates on its own (docs/planner.md), which breaks the balance when it acts.
-    plan = first_plan(balance, PlannerConfig(case="balance", balance_law="eq78", joint_rate_limit=1.0))
+    plan = first_plan(balance, PlannerConfig(case="balance", balance_law="eq78", balance_feedback=False,
+                                             joint_rate_limit=1.0))
     _, P = arm_momenta(balance, balance.theta0, plan.rates)
     _, P_a = arm_momenta(balance, balance.theta0, np.concatenate([plan.rates[:6], np.zeros(6)]))
     assert plan.rate_limited == () and np.linalg.norm(P_a) > 0.1

@@ -26,8 +26,9 @@ def test_the_ramp_rises_one_cycle_at_a_time_to_one_and_no_ramp_leaves_the_rates(
 @pytest.mark.parametrize("case", ["dual", "balance"])
 def test_the_first_plan_commands_its_rates_scaled_by_one_common_factor(case: str) -> None:
     robot = build_robot(case)
-    full = first_plan(robot, PlannerConfig(case=case)).rates
-    ramped = first_plan(robot, PlannerConfig(case=case, startup_ramp_s=1.0)).rates
+    # Eq. (78)'s position-level step re-solves arm-b after the ramp (not linear in the rates): off here
+    full = first_plan(robot, PlannerConfig(case=case, balance_feedback=False)).rates
+    ramped = first_plan(robot, PlannerConfig(case=case, balance_feedback=False, startup_ramp_s=1.0)).rates
     assert np.abs(full).max() > 0
     np.testing.assert_allclose(ramped, 0.25 * full, rtol=0, atol=1e-15)  # T / ramp = 0.25 s / 1 s
 

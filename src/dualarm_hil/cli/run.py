@@ -32,7 +32,7 @@ MAX_PACE = 1e6
 
 gain = number(0.0, MAX_GAIN, low_open=True, unit="1/s")
 #: Upper bounds of --startup-ramp [s] and --wheel-torque-limit [N·m]
-MAX_RAMP_S, MAX_WHEEL_TORQUE_NM = 60.0, 100.0
+MAX_RAMP_S, MAX_WHEEL_TORQUE_NM, MAX_BASE_FEEDBACK = 60.0, 100.0, 100.0
 latency_ms = number(0.0, MAX_LATENCY_MS, unit="ms")
 microseconds = number(0.0, MAX_US, unit="µs")
 
@@ -117,6 +117,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="joint rates by the decomposed Eqs. (62)–(69) or the full GJM of Eq. (35) [%(default)s]")
     g.add_argument("--balance-law", choices=("eq77", "eq78"), default=d.balance_law,
                    help="case balance: arm-b by Eq. (77) or the general Eq. (78) [%(default)s]")
+    g.add_argument("--balance-feedback", action=argparse.BooleanOptionalAction, default=d.balance_feedback,
+                   help="case balance: hold Eq. (78) at position level with feedback on the base CM's measured "
+                        "offset, on top of --balance-law (docs/planner.md) [%(default)s]")
+    g.add_argument("--base-feedback-gain", type=number(0.0, MAX_BASE_FEEDBACK, unit="1/s"),
+                   default=d.base_feedback_gain, metavar="K",
+                   help="case balance: that feedback's gain, [0, 100] 1/s [%(default)s]")
     g.add_argument("--capture-policy", choices=("together", "each"), default=d.capture_policy,
                    help="case dual: close both grippers in the first cycle both arms are in their boxes, or each "
                         "as soon as it is [%(default)s]")
@@ -209,6 +215,8 @@ def config_from_args(args: argparse.Namespace):
         return RunConfig(case=args.case, seed=args.seed, t_max_s=args.t_max, target_velocity=args.target_velocity,
                          target_angular_velocity_deg=args.target_omega, k_position=args.k_position,
                          k_orientation=args.k_orientation, method=args.method, balance_law=args.balance_law,
+                         balance_feedback=args.balance_feedback,
+                         base_feedback_gain=args.base_feedback_gain,
                          balance_arm=args.balance_arm, capture_policy=args.capture_policy,
                          startup_ramp_s=args.startup_ramp,
                          wheel_torque_limit_nm=args.wheel_torque_limit, cycle_hz=args.cycle_hz,

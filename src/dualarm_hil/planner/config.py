@@ -23,6 +23,11 @@ class PlannerConfig:
     case: Literal["dual", "balance"] = "dual"
     method: Method = "decomposed"
     balance_law: BalanceLaw = "eq77"
+    #: Case balance: hold Eq. (78) at position level, with feedback on the base CM's measured offset from its
+    #: start, on top of the balance law (`inverse.position_level_balance`); False: the rate law alone.
+    balance_feedback: bool = True
+    #: That feedback's gain K_b [1/s]
+    base_feedback_gain: float = 2.0
     cycle_ns: int = 250_000_000
     compute_ns: int = 40_000_000
     tick_ns: int = 1_000_000
@@ -61,6 +66,8 @@ class PlannerConfig:
             raise ValueError(f"fault_reaction must be one of {', '.join(REACTIONS)}; got {self.fault_reaction!r}")
         if not (np.isfinite(self.startup_ramp_s) and self.startup_ramp_s >= 0):
             raise ValueError(f"startup_ramp_s must be >= 0, got {self.startup_ramp_s!r}")
+        if not (np.isfinite(self.base_feedback_gain) and self.base_feedback_gain >= 0):
+            raise ValueError(f"base_feedback_gain must be >= 0, got {self.base_feedback_gain!r}")
         if self.balance_law not in ("eq77", "eq78"):
             raise ValueError(f"balance_law must be 'eq77' or 'eq78', got {self.balance_law!r}")
         if self.cycle_ns <= 0 or self.tick_ns <= 0 or self.cycle_ns % self.tick_ns:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.planner.config import PlannerConfig
-from dualarm_hil.planner.inverse import SolveStats, wheel_speeds
+from dualarm_hil.planner.inverse import SolveStats, position_level_balance, wheel_speeds
 from dualarm_hil.planner.joint_rates import ARM_JOINTS, Factor, Solve, limited_rates, rate_factor, solve_rates
 from dualarm_hil.planner.rate_shaping import startup_shaped
 from dualarm_hil.planner.target_estimator import EstimatorParams, HandleEstimator
@@ -316,8 +316,15 @@ def plan_cycle(inputs: PlanInputs, state: PlanState, config: PlannerConfig, robo
     for k, sl in ARM_JOINTS:
         if (config.case == "dual" and k in captured) or k in held:
             d[sl] = 0.0  # a closed gripper holds, and a held arm stops: this arm's joints stop
+    theta_prev = inputs.theta if state.theta_d is None else state.theta_d
+    if config.case == "balance" and config.balance_feedback and "b" not in held:
+        # Eq. (78) at position level with feedback on the base offset; after the capture the target's momentum
+        # is the system's too and the fixed-CM recovery of r_0 no longer holds, so the feedback stops there
+        gain = 0.0 if captured else config.base_feedback_gain
+        d = position_level_balance(robot, theta_prev, d, config.cycle_ns / 1e9, inputs.A0.T @ fk.r0, gain,
+                                   config.joint_rate_limit)
     # Step 8: the desired state at the next sample time, planned recursively, inside the joints' angle range
-    theta_d = (inputs.theta if state.theta_d is None else state.theta_d) + d * (config.cycle_ns / 1e9)
+    theta_d = theta_prev + d * (config.cycle_ns / 1e9)
     lim = config.angle_limit_rad
     beyond = np.abs(theta_d) > lim
     if beyond.any():  # held at the limit: the JC's own reference may not leave it either

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.planner.sspdr import DampedFactor, DampingParams, SspdrFactor, damped_factor, sspdr_factor
-from dualarm_hil.robot.kinematics import RobotFK, jacobian_manipulator
+from dualarm_hil.robot.kinematics import RobotFK, jacobian_manipulator, robot_fk
 from dualarm_hil.robot.momentum import generalized_jacobian, momentum
 from dualarm_hil.robot.params import Robot
 from dualarm_hil.robot.virtual_links import OTHER, virtual_chains, virtual_jacobians
@@ -137,6 +137,76 @@ def balance_arm_rates(robot: Robot, fk: RobotFK, dtheta_a: Array, law: BalanceLa
         return dtheta_a.copy()
     mom = momentum(robot, fk)
     return -np.linalg.lstsq(mom.J_Tw["b"], mom.J_Tw["a"] @ dtheta_a, rcond=None)[0]
+
+
+def arms_first_moment(robot: Robot, theta: Array) -> tuple[Array, RobotFK]:
+    """M_a r_Σ^a(Θ_a) + M_b r_Σ^b(Θ_b) of Eq. (78), in the base frame about the base CM, and the FK it came from.
+
+    With r_0 = 0 and A_0 = E, Eq. (36) reads M r_g = M_a r_Σ^a + M_b r_Σ^b (the base term vanishes)."""
+    fk = robot_fk(robot, np.zeros(3), np.eye(3), theta)
+    return robot.total_mass * fk.r_g, fk
+
+
+def position_level_balance(robot: Robot, theta_d: Array, rates: Array, dt: float, base_offset: Array,
+                           gain: float, limit: float, iterations: int = 3) -> Array:
+    """Eq. (78) at position level, with feedback on the measured base offset: arm-b's rates of ``rates``
+    replaced so that the next desired configuration keeps the arms' first moment where the feedback wants it.
+
+    Eq. (75) with the system CM fixed (zero momentum, Sect. 2) makes the base CM move by Δr_0 = −A_0 Δc / M,
+    where c = M_a r_Σ^a + M_b r_Σ^b is the arms' first moment in the base frame (`arms_first_moment`): the base
+    stays put while c keeps its value, which is Eq. (78). A rate law (Eq. 77, or Eq. 78's rate form
+    J_Tw^a Θ̇^a + J_Tw^b Θ̇^b = 0 solved at the measured Θ) integrated at 4 Hz only keeps c to first order,
+    and the JCs track with errors, so the base drifts (docs/reproduction.md). Here, with Θ_d the desired
+    configuration now and Θ_d' = Θ_d + Θ̇_d Δt the next one, arm-b's part of Θ_d' is moved by Gauss–Newton
+    steps of least norm, δΘ^b = (J_Tw^b)⁺ (c* − c(Θ_d')), until
+
+        c(Θ_d'^a, Θ_d'^b) = c* = c(Θ_d) + K_b Δt M A_0ᵀ Δr_0,
+
+    with Δr_0 the base CM's offset from its start as the planner recovers it from the measured Θ and the fixed
+    system CM (Eq. 38), and K_b = ``gain`` [1/s]. The increment makes c follow ċ = −K_b Δc on the measured
+    offset (an integral action on the plan, which also takes out what the JCs' tracking leaves); with K_b = 0
+    the plan keeps c exactly at its knots. The steps start from the rate law's Θ̇_d^b, so the balance arm's
+    redundancy (3 constraints, 6 joints) keeps that law's motion in the null space of J_Tw^b: with Eq. (77)
+    arm-b follows arm-a except for the least change that holds c. ``base_offset`` is A_0ᵀ Δr_0 (base frame).
+
+    Eq. (87)'s θ̇_max = ``limit`` holds for the result: a joint the steps push past it is held at it and the
+    others re-solved (the redundancy again; at least three stay free), and as a last guard arm-b's rates become
+    Θ̇_law + α δ with the largest α ≤ 1 that keeps every one within the limit (α = 0 when δ is not finite), so a
+    wild measurement or a near-singular J_Tw^b cannot make the balance arm command past the limit.
+    """
+    n_a = robot.arms["a"].n
+    c_now, _ = arms_first_moment(robot, theta_d)
+    target = c_now + gain * dt * robot.total_mass * np.asarray(base_offset, float)
+    if not np.all(np.isfinite(target)):
+        return np.array(rates, float)
+    law = np.asarray(rates, float)[n_a:]
+    theta_b = theta_d[n_a:]
+    nxt = np.array(theta_d + np.asarray(rates, float) * dt, float)
+    free = np.ones(len(law), bool)
+    for _ in range(len(law) - 3 + 1):  # joints pushed past θ̇_max are held at it and the rest re-solved
+        for _ in range(iterations):
+            c, fk = arms_first_moment(robot, nxt)
+            err = target - c
+            if not np.any(np.abs(err) > 1e-12) or not np.all(np.isfinite(err)):
+                break
+            J = momentum(robot, fk).J_Tw["b"][:, free]
+            nxt[n_a:][free] += np.linalg.lstsq(J, err, rcond=None)[0]
+        rate_b = (nxt[n_a:] - theta_b) / dt
+        over = free & (np.abs(rate_b) > limit)
+        if not over.any() or free.sum() - over.sum() < 3:
+            break
+        nxt[n_a:][over] = theta_b[over] + np.sign(rate_b[over]) * limit * dt
+        free &= ~over
+    delta = (nxt[n_a:] - theta_b) / dt - law
+    alpha = 1.0 if np.all(np.isfinite(delta)) else 0.0
+    if alpha:  # the last guard: what is still past θ̇_max cuts the whole correction down
+        for r, dr in zip(law, delta, strict=True):
+            if abs(r + dr) > limit and abs(dr) > 1e-15:
+                bound = (np.sign(dr) * limit - r) / dr  # r + α dr reaches ±limit in dr's direction
+                alpha = min(alpha, max(bound, 0.0))
+    out = np.array(rates, float)
+    out[n_a:] = law + alpha * delta if alpha else law
+    return out
 
 
 def wheel_speeds(robot: Robot, fk: RobotFK, dtheta: Array) -> Array:

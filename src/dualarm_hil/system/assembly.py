@@ -86,7 +86,9 @@ def build_system(cfg: RunConfig) -> System:
                                   codec=Codec(db, node="RWC", counter_tolerance=tol))
     eecs = {k: EndEffectorController(k, plant.gripper_wires[k],
                                      codec=Codec(db, node=f"EEC_{k.upper()}", counter_tolerance=tol)) for k in ARMS}
-    pcfg = PlannerConfig(case=cfg.case, method=cfg.method, balance_law=cfg.balance_law, cycle_ns=cfg.cycle_ns,
+    pcfg = PlannerConfig(case=cfg.case, method=cfg.method, balance_law=cfg.balance_law,
+                         balance_feedback=cfg.balance_feedback,
+                         base_feedback_gain=cfg.base_feedback_gain, cycle_ns=cfg.cycle_ns,
                          compute_ns=int(round(cfg.compute_ms * MS)),
                          gains=VelocityGains(cfg.k_position, cfg.k_orientation),
                          compensate_latency=cfg.compensate_latency, capture_policy=cfg.capture_policy,

@@ -44,6 +44,11 @@ class RunConfig:
     k_orientation: float = VELOCITY_GAIN
     method: Literal["decomposed", "gjm"] = "decomposed"
     balance_law: Literal["eq77", "eq78"] = "eq77"
+    #: Case balance: Eq. (78) held at position level with feedback on the base CM's measured offset from its
+    #: start, on top of ``balance_law`` (`dualarm_hil.planner.inverse.position_level_balance`); False: the rate
+    #: law alone. ``base_feedback_gain`` is the feedback's gain [1/s].
+    balance_feedback: bool = True
+    base_feedback_gain: float = 2.0
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
     capture_policy: Literal["together", "each"] = "together"
     #: Beyond the paper: the planned joint rates rise linearly to their full value over this long [s] after
@@ -114,7 +119,7 @@ class RunConfig:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("compute_ms", "camera_latency_ms", "gnc_latency_ms", "channel_latency_us",
                      "camera_position_noise_m", "camera_angle_noise_deg", "star_sensor_noise_deg",
-                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s"):
+                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s", "base_feedback_gain"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("target_velocity", "target_angular_velocity_deg"):
