@@ -93,6 +93,17 @@ def test_fixed_settings_parse_like_values_and_cannot_be_swept_too():
         parse_assignment("loss")
 
 
+def test_one_component_of_the_target_velocity_is_swept_and_set_as_a_number():
+    """Eq. (86)'s target velocity is a triple: ``target_velocity_y`` sweeps its y component, the rest kept."""
+    assert sweepable_fields()["target_velocity_y"].kind == "float"
+    points = build_grid(["balance"], "target_velocity_y", parse_values("target_velocity_y", "0:0.01:0.005"), [0],
+                        {"target_velocity_x": 0.02})
+    default = RunConfig().target_velocity
+    assert [p.config.target_velocity for p in points] == [(0.02, y, default[2]) for y in (0.0, 0.005, 0.01)]
+    points = build_grid(["dual"], "target_angular_velocity_deg_z", [2.0], [0])
+    assert points[0].config.target_angular_velocity_deg[2] == 2.0
+
+
 # --- rows ------------------------------------------------------------------------------------------------------
 
 def test_a_run_that_raises_is_a_row_with_its_error(monkeypatch):

@@ -12,8 +12,13 @@ from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.fault_spec import parse_fault
 
 #: Fields that are not swept with --param: the case and the seed have their own options, the rest is not a
-#: single number or choice.
+#: single number or choice (the target velocities are swept one component at a time, `COMPONENTS`).
 NOT_SWEPT = frozenset({"case", "seed", "target_velocity", "target_angular_velocity_deg", "node_jitter_us", "extra"})
+#: One component of a three-number field, swept or set as a float of its own: ``target_velocity_y`` is the y
+#: component of ``target_velocity`` (the other two keep their value).
+COMPONENTS: dict[str, tuple[str, int]] = {f"{name}_{axis}": (name, i)
+                                          for name in ("target_velocity", "target_angular_velocity_deg")
+                                          for i, axis in enumerate("xyz")}
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")
 
 
@@ -49,6 +54,21 @@ def sweepable_fields() -> dict[str, FieldKind]:
             out[f.name] = FieldKind(f.name, "choice", tuple(str(a) for a in typing.get_args(hint)))
         elif hint in (bool, int, float):
             out[f.name] = FieldKind(f.name, hint.__name__)
+    out.update({name: FieldKind(name, "float") for name in COMPONENTS})
+    return out
+
+
+def config_kwargs(values: dict[str, Any]) -> dict[str, Any]:
+    """RunConfig keyword arguments from field values, the `COMPONENTS` folded into their three-number fields
+    (starting from the field's own value in ``values``, else RunConfig's default)."""
+    out = {k: v for k, v in values.items() if k not in COMPONENTS}
+    defaults = RunConfig()
+    for name, value in values.items():
+        if name in COMPONENTS:
+            field, i = COMPONENTS[name]
+            triple = list(out.get(field, getattr(defaults, field)))
+            triple[i] = value
+            out[field] = tuple(triple)
     return out
 
 
@@ -169,7 +189,8 @@ def build_grid(cases: list[str], param: str, values: list[Any], seeds: list[int]
         for value in values:
             for seed in seeds:
                 try:
-                    cfg: RunConfig | None = RunConfig(case=case, seed=seed, **fixed, **{param: value})  # type: ignore[arg-type]
+                    cfg: RunConfig | None = RunConfig(case=case, seed=seed,  # type: ignore[arg-type]
+                                                      **config_kwargs({**fixed, param: value}))
                     error = None
                 except (TypeError, ValueError) as exc:
                     cfg, error = None, f"invalid config: {exc}"
