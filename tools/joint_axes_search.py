@@ -10,7 +10,17 @@ Each candidate is scored at Θ0 (Eq. 81) by the EE position error to handle a (E
 PUMA pattern the paper names (J1⊥J2, J2∥J3, J3⊥J4, J4⊥J5, J5⊥J6), the smallest singular value of J_m (Eq. 6)
 and the relative EE-to-handle angle with the best axis-aligned EE frame C_E; arm-b (case A) gets the best of the
 24 mounts at [0.5, 0, −0.712] for the same chain.
-Run: python3 tools/joint_axes_search.py [--top N] [--radius M]
+
+``--criterion alignment`` (issue 14, item 1) ranks by how well Θ0 puts both end-effectors at a plausible
+ready-capture pose relative to their handles, as the paper's IK-looking Θ0 (88.75°, −218.76°) suggests: with one
+axis-aligned EE frame C_E common to both (identical) arms and arm-b's best axis-aligned mount, the larger of the
+two EE-to-handle angles (0° = aligned; an axis-aligned offset is absorbed by C_E), then how far the residual
+relative attitude's z-y-x angles are from multiples of 5° and the relative position's components in the EE
+frame from whole centimetres (round offsets). ``--origin`` puts Σ_B at the base CM (ours), or at the point a_0
+(Table II's B_0 column a, [0.6, 0, 0] m) from it, in either direction, so that the handles of Eqs. (84)–(85)
+lie at X_h ± a_0 from the CM.
+Run: python3 tools/joint_axes_search.py [--top N] [--radius M] [--criterion position|alignment]
+     [--origin cm|paf+|paf-|all]
 """
 
 from __future__ import annotations
@@ -22,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dualarm_hil.robot.params import BASE_B0, HANDLE_POSITIONS, LINKS, MOUNT_POSITION_B_DUAL, THETA0_DEG
+from dualarm_hil.robot.params import BASE_A0, BASE_B0, HANDLE_POSITIONS, LINKS, MOUNT_POSITION_B_DUAL, THETA0_DEG
 
 ELEMENTARY = {
     "I": np.eye(3),
@@ -67,7 +77,12 @@ def chain(mount_pos: np.ndarray, cand: Candidate, theta: np.ndarray):
     return p, np.array(ps), np.array(ks), A_prev
 
 
-def candidates_s(theta: np.ndarray, radius: float) -> list[tuple[float, Candidate]]:
+#: Σ_B's origin relative to the base CM: the handles of Eqs. (84)-(85) lie at X_h + offset from the CM.
+ORIGINS = {"cm": np.zeros(3), "paf+": BASE_A0, "paf-": -BASE_A0}
+
+
+def candidates_s(theta: np.ndarray, radius: float, handle: np.ndarray = HANDLE_POSITIONS["a"]
+                 ) -> list[tuple[float, Candidate]]:
     """Family S, batched over C_2..C_6 for each mount."""
     names = list(ELEMENTARY)
     combos = list(itertools.product(range(len(names)), repeat=5))
@@ -80,7 +95,7 @@ def candidates_s(theta: np.ndarray, radius: float) -> list[tuple[float, Candidat
         for i in range(1, 6):
             A = A @ stack[:, i - 1] @ rz[i]
             p = p + A @ LINK_VECTORS[i]
-        err = np.linalg.norm(p - HANDLE_POSITIONS["a"], axis=1)
+        err = np.linalg.norm(p - handle, axis=1)
         for idx in np.nonzero(err < radius)[0]:
             c = combos[idx]
             out.append((float(err[idx]), Candidate("S", mount, [ELEMENTARY[names[j]] for j in c],
@@ -88,7 +103,8 @@ def candidates_s(theta: np.ndarray, radius: float) -> list[tuple[float, Candidat
     return out
 
 
-def candidates_p(theta: np.ndarray, radius: float) -> list[tuple[float, Candidate]]:
+def candidates_p(theta: np.ndarray, radius: float, handle: np.ndarray = HANDLE_POSITIONS["a"]
+                 ) -> list[tuple[float, Candidate]]:
     """Family P, batched over the 6^6 signed-axis choices for each mount."""
     names = list(SIGNED_AXES)
     combos = np.array(list(itertools.product(range(6), repeat=6)))
@@ -100,7 +116,7 @@ def candidates_p(theta: np.ndarray, radius: float) -> list[tuple[float, Candidat
         for i in range(6):
             A = A @ rot[i][combos[:, i]]
             p = p + A @ LINK_VECTORS[i]
-        err = np.linalg.norm(p - HANDLE_POSITIONS["a"], axis=1)
+        err = np.linalg.norm(p - handle, axis=1)
         for idx in np.nonzero(err < radius)[0]:
             c = combos[idx]
             out.append((float(err[idx]), Candidate("P", mount, [np.eye(3)] * 5, [SIGNED_AXES[names[j]] for j in c],
@@ -135,6 +151,77 @@ def score(err: float, cand: Candidate, theta: np.ndarray) -> dict:
                 ee_a=pe, b_angle=ang_b)
 
 
+def roundness(rel_R: np.ndarray, r_eh: np.ndarray) -> tuple[float, float]:
+    """How far a relative pose is from a round one: the z-y-x angles of ``rel_R`` from multiples of 5° [°] and the
+    components of ``r_eh`` from whole centimetres [mm] (largest of each)."""
+    eul = Rotation.from_matrix(rel_R).as_euler("ZYX", degrees=True)
+    d_ang = float(np.abs(eul - 5.0 * np.round(eul / 5.0)).max())
+    cm = r_eh * 100.0
+    return d_ang, float(np.abs(cm - np.round(cm)).max() * 10.0)
+
+
+def score_alignment(cand: Candidate, theta: np.ndarray, origin: np.ndarray, radius: float) -> dict | None:
+    """The alignment criterion of one chain with Σ_B's origin at ``origin`` from the CM (None: arm-b reaches no
+    handle within ``radius`` with any axis-aligned mount)."""
+    handles = {k: v + origin for k, v in HANDLE_POSITIONS.items()}
+    pe_a, ps, ks, A6a = chain(BASE_B0, cand, theta)
+    dots = [abs(ks[i] @ ks[i + 1]) for i in range(5)]
+    puma = dots[0] < 1e-9 and abs(dots[1] - 1) < 1e-9 and all(d < 1e-9 for d in dots[2:])
+    J = np.vstack([np.cross(ks, pe_a - ps).T, ks.T])
+    smin = float(np.linalg.svd(J, compute_uv=False)[-1])
+    mounts_b = []
+    for m in ALL24:
+        pe_b, _, _, A6b = chain(MOUNT_POSITION_B_DUAL, Candidate(cand.family, m, cand.rotations, cand.axes, ""), theta)
+        if np.linalg.norm(pe_b - handles["b"]) < radius:
+            mounts_b.append((m, pe_b, A6b))
+    if not mounts_b:
+        return None
+    best = None
+    for CE in ALL24:
+        ang_a = float(np.linalg.norm(Rotation.from_matrix(A6a @ CE).as_rotvec()))
+        for m, pe_b, A6b in mounts_b:
+            ang_b = float(np.linalg.norm(Rotation.from_matrix(A6b @ CE).as_rotvec()))
+            key = max(ang_a, ang_b)
+            if best is None or key < best[0]:
+                best = (key, CE, m, pe_b, A6b, ang_a, ang_b)
+    assert best is not None
+    _, CE, mb, pe_b, A6b, ang_a, ang_b = best
+    round_a = roundness((A6a @ CE).T, (A6a @ CE).T @ (handles["a"] - pe_a))
+    round_b = roundness((A6b @ CE).T, (A6b @ CE).T @ (handles["b"] - pe_b))
+    return dict(puma=puma, smin=smin, CE=CE, b_mount=mb, angle_a=np.rad2deg(ang_a), angle_b=np.rad2deg(ang_b),
+                err_a=float(np.linalg.norm(pe_a - handles["a"])), err_b=float(np.linalg.norm(pe_b - handles["b"])),
+                off_angle=max(round_a[0], round_b[0]), off_mm=max(round_a[1], round_b[1]))
+
+
+def alignment_search(theta: np.ndarray, radius: float, origins: list[str], top: int) -> None:
+    """Rank every chain of both families, for each Σ_B origin, by the alignment criterion; print the best."""
+    rows = []
+    for origin in origins:
+        handle = HANDLE_POSITIONS["a"] + ORIGINS[origin]
+        for gen in (candidates_s, candidates_p):
+            for _, c in gen(theta, radius, handle):
+                sc = score_alignment(c, theta, ORIGINS[origin], radius)
+                if sc is not None:
+                    rows.append((origin, sc, c))
+    rows.sort(key=lambda r: (not r[1]["puma"], max(r[1]["angle_a"], r[1]["angle_b"])))
+    for origin in origins:
+        n = sum(1 for o, _, _ in rows if o == origin)
+        n_puma = sum(1 for o, s, _ in rows if o == origin and s["puma"])
+        print(f"origin {origin}: {n} chains put both EEs within {radius * 100:.0f} cm, {n_puma} with PUMA axes")
+    print("best by max(EE-to-handle angle), PUMA chains first:")
+    for origin, s, c in rows[:top]:
+        print(f"  {origin:5} {c.family} angle_a={s['angle_a']:5.1f}° angle_b={s['angle_b']:5.1f}° "
+              f"err_a={s['err_a'] * 100:5.2f}cm err_b={s['err_b'] * 100:5.2f}cm off5°={s['off_angle']:4.1f}° "
+              f"offcm={s['off_mm']:3.1f}mm puma={s['puma']!s:5} σmin={s['smin']:.3f} mount_a={fmt_rot(c.mount)} "
+              f"mount_b={fmt_rot(s['b_mount'])} {c.label} C_E={fmt_rot(s['CE'])}")
+    nonpuma = [r for r in rows if not r[1]["puma"]]
+    if nonpuma:
+        nonpuma.sort(key=lambda r: max(r[1]["angle_a"], r[1]["angle_b"]))
+        origin, s, c = nonpuma[0]
+        print(f"best without PUMA axes: {origin} {c.family} angle_a={s['angle_a']:.1f}° angle_b={s['angle_b']:.1f}° "
+              f"σmin={s['smin']:.3f} {c.label}")
+
+
 def fmt_rot(m: np.ndarray) -> str:
     return "[" + ";".join(" ".join(f"{int(v):+d}" for v in row) for row in m) + "]"
 
@@ -143,8 +230,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--top", type=int, default=10, help="rows to print per family")
     ap.add_argument("--radius", type=float, default=0.06, help="keep candidates whose EE-a is this close [m]")
+    ap.add_argument("--criterion", choices=("position", "alignment"), default="position",
+                    help="position: the 2026-12 ranking (PUMA axes, then EE distances); alignment: issue 14's")
+    ap.add_argument("--origin", choices=(*ORIGINS, "all"), default="cm",
+                    help="Σ_B's origin for --criterion alignment: the base CM, or ±a_0 from it [cm]")
     args = ap.parse_args()
     theta = np.deg2rad(THETA0_DEG)
+    if args.criterion == "alignment":
+        alignment_search(theta, args.radius, list(ORIGINS) if args.origin == "all" else [args.origin], args.top)
+        return
     for family, gen in (("S", candidates_s), ("P", candidates_p)):
         cands = gen(theta, args.radius)
         scored = [(score(e, c, theta), c) for e, c in cands]

@@ -16,6 +16,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `model`."""
     p.add_argument("--case", choices=("dual", "balance"), default="dual",
                    help="dual: Sect. 4.2 mounting (both arms capture); balance: Sect. 4.3 centrosymmetric mounting")
+    p.add_argument("--frames", choices=("2026-12", "2026-12-17"), default="2026-12",
+                   help="the joint-axis and frame reconstruction (docs/robot-model.md) [%(default)s]")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
 
 
@@ -28,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from dualarm_hil.robot.params import build_robot
     from dualarm_hil.robot.summary import model_summary
 
-    summary = model_summary(build_robot(args.case))
+    summary = model_summary(build_robot(args.case, frames=args.frames))
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0

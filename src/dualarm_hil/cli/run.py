@@ -108,6 +108,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--balance-arm", choices=("half-turn", "mirrored"), default=d.balance_arm,
                    help="case balance: arm-b as the same arm turned by R_y(180°), or its mirror image "
                         "(docs/robot-model.md) [%(default)s]")
+    g.add_argument("--frames", choices=("2026-12", "2026-12-17"), default=d.frames,
+                   help="the joint-axis and frame reconstruction (docs/robot-model.md) [%(default)s]")
     g = p.add_argument_group("planner")
     g.add_argument("--k-position", type=gain, default=d.k_position, metavar="K",
                    help="Eq. (57) position gain, (0, 1000] 1/s [%(default)s]")
@@ -217,7 +219,7 @@ def config_from_args(args: argparse.Namespace):
                          k_orientation=args.k_orientation, method=args.method, balance_law=args.balance_law,
                          balance_feedback=args.balance_feedback,
                          base_feedback_gain=args.base_feedback_gain,
-                         balance_arm=args.balance_arm, capture_policy=args.capture_policy,
+                         balance_arm=args.balance_arm, frames=args.frames, capture_policy=args.capture_policy,
                          startup_ramp_s=args.startup_ramp,
                          wheel_torque_limit_nm=args.wheel_torque_limit, cycle_hz=args.cycle_hz,
                          compute_ms=args.compute_ms, camera_latency_ms=args.camera_latency_ms,

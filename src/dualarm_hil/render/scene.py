@@ -84,8 +84,9 @@ class RunScene:
 
     @property
     def robot(self) -> Robot:
-        """The robot of the run's case (and balance-arm mounting)."""
-        return build_robot(self.case, balance_arm=self.config.get("balance_arm", "half-turn"))  # type: ignore[arg-type]
+        """The robot of the run's case (and balance-arm mounting and frame reconstruction)."""
+        return build_robot(self.case, balance_arm=self.config.get("balance_arm", "half-turn"),  # type: ignore[arg-type]
+                           frames=self.config.get("frames", "2026-12"))
 
     @property
     def t_end(self) -> float:

@@ -214,6 +214,37 @@ CENTROSYMMETRY = np.diag([-1.0, 1.0, -1.0])  # Ry(180°), exact
 #: The EE frame: a half turn about y of body 6, so that x_E points out along the tool (l_6 runs along −x_6).
 EE_ROTATION = np.diag([-1.0, 1.0, -1.0])
 
+
+@dataclass(frozen=True)
+class Frames:
+    """One joint-axis and frame reconstruction (the paper gives none; docs/robot-model.md records the searches).
+
+    ``origin`` is where Σ_B's origin lies seen from the base CM: the target and handle poses of Eqs. (83)–(85)
+    are given in Σ_B, so they lie at X + ``origin`` from the CM; the mounts b_0 stay measured from the CM.
+    """
+
+    joint_axes: tuple[Vec3, ...]
+    joint_rotations: tuple[Mat3, ...]
+    mount_rotation_a: Mat3
+    mount_rotation_b_dual: Mat3
+    ee_rotation: Mat3
+    origin: Vec3
+
+
+FrameSet = Literal["2026-12", "2026-12-17"]
+#: The reconstructions by name. "2026-12": the position search of docs/robot-model.md (Σ_B at the base CM), the
+#: default, which every earlier result used. "2026-12-17": issue 14's alignment search (`tools/
+#: joint_axes_search.py --criterion alignment --origin all`): Σ_B at the PAF, the CM at a_0 from it (SpaceDyn's
+#: reading of Table II's B_0 column), the PUMA chain with the smallest larger EE-to-handle angle at Θ0.
+FRAMES: dict[str, Frames] = {
+    "2026-12": Frames(JOINT_AXES, JOINT_ROTATIONS, MOUNT_ROTATION_A, MOUNT_ROTATION_B_DUAL, EE_ROTATION,
+                      np.zeros(3)),
+    "2026-12-17": Frames((_X, -_Z, -_Z, -_Y, -_X, -_Y), JOINT_ROTATIONS,
+                         np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+                         np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]), I3, -BASE_A0),
+}
+DEFAULT_FRAMES: FrameSet = "2026-12"
+
 # ---- Drives (not in the paper): harmonic-drive joints of a ~70 kg space arm -------------------------------
 
 DRIVES: tuple[JointDrive, ...] = (
@@ -262,40 +293,45 @@ def mirrored_links(links: tuple[Link, ...]) -> tuple[Link, ...]:
     return tuple(Link(link.mass, -link.a, -link.b, link.inertia.copy()) for link in links)
 
 
-def _arm(mount_position: Vec3, mount_rotation: Mat3, links: tuple[Link, ...] = LINKS) -> Arm:
+def _arm(mount_position: Vec3, mount_rotation: Mat3, frames: Frames, links: tuple[Link, ...] = LINKS) -> Arm:
     return Arm(
         links=links,
         mount_position=np.asarray(mount_position, float),
-        joint_rotations=(mount_rotation, *JOINT_ROTATIONS),
-        joint_axes=JOINT_AXES,
-        ee_rotation=EE_ROTATION,
+        joint_rotations=(mount_rotation, *frames.joint_rotations),
+        joint_axes=frames.joint_axes,
+        ee_rotation=frames.ee_rotation,
     )
 
 
-def build_robot(case: Case = "dual", *, balance_arm: BalanceArm = "half-turn") -> Robot:
+def build_robot(case: Case = "dual", *, balance_arm: BalanceArm = "half-turn",
+                frames: FrameSet = DEFAULT_FRAMES) -> Robot:
     """The robot of Sect. 4.2 (case ``dual``, arm-b reaching handle b) or Sect. 4.3 (case ``balance``).
 
     In case ``balance`` arm-b sits at b_0^b = −b_0^a (Eq. 88): ``half-turn`` mounts an identical arm turned by
     R_y(180°) (the paper's "two full identical arms"; Eq. 76 then holds in x and z only), ``mirrored`` mounts
-    the point-reflected, mirror-image arm (Eq. 76 holds exactly; see docs/robot-model.md).
+    the point-reflected, mirror-image arm (Eq. 76 holds exactly; see docs/robot-model.md). ``frames`` names the
+    joint-axis and frame reconstruction (`FRAMES`).
     """
-    arm_a = _arm(BASE_B0, MOUNT_ROTATION_A)
+    if frames not in FRAMES:
+        raise ValueError(f"unknown frames {frames!r}: expected one of {', '.join(FRAMES)}")
+    fr = FRAMES[frames]
+    arm_a = _arm(BASE_B0, fr.mount_rotation_a, fr)
     if case == "dual":
-        arm_b = _arm(MOUNT_POSITION_B_DUAL, MOUNT_ROTATION_B_DUAL)
+        arm_b = _arm(MOUNT_POSITION_B_DUAL, fr.mount_rotation_b_dual, fr)
     elif case == "balance":
         if balance_arm == "half-turn":
-            arm_b = _arm(CENTROSYMMETRY @ BASE_B0, CENTROSYMMETRY @ MOUNT_ROTATION_A)
+            arm_b = _arm(CENTROSYMMETRY @ BASE_B0, CENTROSYMMETRY @ fr.mount_rotation_a, fr)
         elif balance_arm == "mirrored":
-            arm_b = _arm(-BASE_B0, MOUNT_ROTATION_A, mirrored_links(LINKS))
+            arm_b = _arm(-BASE_B0, fr.mount_rotation_a, fr, mirrored_links(LINKS))
         else:
             raise ValueError(f"unknown balance arm {balance_arm!r}: expected 'half-turn' or 'mirrored'")
     else:
         raise ValueError(f"unknown case {case!r}: expected 'dual' or 'balance'")
     zero3 = np.zeros(3)
     target = Target(
-        position=TARGET_POSITION.copy(),
+        position=TARGET_POSITION + fr.origin,
         euler_zyx_rad=zero3.copy(),
-        handle_positions={k: v.copy() for k, v in HANDLE_POSITIONS.items()},
+        handle_positions={k: v + fr.origin for k, v in HANDLE_POSITIONS.items()},
         handle_euler_zyx_rad={"a": zero3.copy(), "b": zero3.copy()},
         mass=TARGET_MASS,
         inertia=TARGET_INERTIA.copy(),

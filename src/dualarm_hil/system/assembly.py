@@ -25,7 +25,7 @@ MS = 1_000_000
 
 def robot_for(cfg: RunConfig) -> Robot:
     """The robot of the run's case, with the run's target velocity."""
-    robot = build_robot(cfg.case, balance_arm=cfg.balance_arm)
+    robot = build_robot(cfg.case, balance_arm=cfg.balance_arm, frames=cfg.frames)
     if cfg.wheel_torque_limit_nm != robot.wheel_torque_limit_nm:
         robot = replace(robot, wheel_torque_limit_nm=float(cfg.wheel_torque_limit_nm))
     return robot.with_target_velocity(np.array(cfg.target_velocity), np.deg2rad(cfg.target_angular_velocity_deg))

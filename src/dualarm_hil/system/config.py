@@ -8,6 +8,8 @@ from typing import Any, Literal
 import numpy as np
 
 from dualarm_hil.robot.params import (
+    DEFAULT_FRAMES,
+    FRAMES,
     TARGET_ANGULAR_VELOCITY_DEG,
     TARGET_LINEAR_VELOCITY,
     VELOCITY_GAIN,
@@ -50,6 +52,8 @@ class RunConfig:
     balance_feedback: bool = True
     base_feedback_gain: float = 2.0
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
+    #: The joint-axis and frame reconstruction (`dualarm_hil.robot.params.FRAMES`, docs/robot-model.md).
+    frames: Literal["2026-12", "2026-12-17"] = DEFAULT_FRAMES
     capture_policy: Literal["together", "each"] = "together"
     #: Beyond the paper: the planned joint rates rise linearly to their full value over this long [s] after
     #: the first plan; 0: as planned (`dualarm_hil.planner.rate_shaping`, docs/planner.md).
@@ -108,7 +112,8 @@ class RunConfig:
         if self.case not in ("dual", "balance"):
             problems.append(f"case must be 'dual' or 'balance', got {self.case!r}")
         for name, allowed in (("method", ("decomposed", "gjm")), ("balance_law", ("eq77", "eq78")),
-                              ("balance_arm", ("half-turn", "mirrored")), ("capture_policy", ("together", "each")),
+                              ("balance_arm", ("half-turn", "mirrored")), ("frames", tuple(FRAMES)),
+                              ("capture_policy", ("together", "each")),
                               ("activation", ("on_receipt", "next_sync"))):
             if getattr(self, name) not in allowed:
                 problems.append(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
