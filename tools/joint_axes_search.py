@@ -19,8 +19,11 @@ relative attitude's z-y-x angles are from multiples of 5° and the relative posi
 frame from whole centimetres (round offsets). ``--origin`` puts Σ_B at the base CM (ours), or at the point a_0
 (Table II's B_0 column a, [0.6, 0, 0] m) from it, in either direction, so that the handles of Eqs. (84)–(85)
 lie at X_h ± a_0 from the CM.
+``--offsets`` (with ``--criterion alignment``) also lets θ_i = 0 lie away from the aligned-bodies pose: PUMA
+chains of family P only, joints 1–5 offset by multiples of 90° (1024 offsets; J6's is absorbed by C_E), ranked by
+arm-a's EE-to-handle angle alone (about 100 s per origin).
 Run: python3 tools/joint_axes_search.py [--top N] [--radius M] [--criterion position|alignment]
-     [--origin cm|paf+|paf-|all]
+     [--origin cm|paf+|paf-|all] [--offsets]
 """
 
 from __future__ import annotations
@@ -222,6 +225,43 @@ def alignment_search(theta: np.ndarray, radius: float, origins: list[str], top: 
               f"σmin={s['smin']:.3f} {c.label}")
 
 
+def offset_search(theta: np.ndarray, radius: float, origins: list[str], top: int) -> None:
+    """PUMA chains of family P with joints 1–5 offset by multiples of 90°: arm-a's best EE-to-handle angles."""
+    names = list(SIGNED_AXES)
+    vec = [SIGNED_AXES[n] for n in names]
+
+    def perp(i: int, j: int) -> bool:
+        return abs(vec[i] @ vec[j]) < 1e-9
+
+    combos = np.array([c for c in itertools.product(range(6), repeat=6)
+                       if perp(c[0], c[1]) and not perp(c[1], c[2]) and perp(c[2], c[3]) and perp(c[3], c[4])
+                       and perp(c[4], c[5])])  # the PUMA pattern (J2 ∥ J3: axis-aligned, so not ⊥ is ∥)
+    for origin in origins:
+        handle = HANDLE_POSITIONS["a"] + ORIGINS[origin]
+        found = []
+        for off in itertools.product(range(4), repeat=5):
+            th = theta + np.deg2rad(90.0 * np.array([*off, 0]))
+            rot = [np.array([Rotation.from_rotvec(v * t).as_matrix() for v in vec])[combos[:, i]]
+                   for i, t in enumerate(th)]
+            for mount in ALL24:
+                A = np.broadcast_to(mount, (len(combos), 3, 3))
+                p = np.broadcast_to(BASE_B0, (len(combos), 3))
+                for i in range(6):
+                    A = A @ rot[i]
+                    p = p + A @ LINK_VECTORS[i]
+                err = np.linalg.norm(p - handle, axis=1)
+                for idx in np.flatnonzero(err < radius):
+                    ang = min(np.linalg.norm(Rotation.from_matrix(A[idx] @ m).as_rotvec()) for m in ALL24)
+                    found.append((float(np.rad2deg(ang)), float(err[idx]), off, fmt_rot(mount),
+                                  ",".join(names[j] for j in combos[idx])))
+        found.sort()
+        print(f"origin {origin}: {len(combos)} PUMA axis patterns × 24 mounts × 1024 offsets, {len(found)} chains "
+              f"with EE-a within {radius * 100:.0f} cm; best by arm-a's angle:")
+        for ang, err, off, mount, axes in found[:top]:
+            print(f"  angle_a={ang:5.2f}° err_a={err * 100:5.2f}cm offsets J1..J5={[90 * o for o in off]}° "
+                  f"mount_a={mount} axes={axes}")
+
+
 def fmt_rot(m: np.ndarray) -> str:
     return "[" + ";".join(" ".join(f"{int(v):+d}" for v in row) for row in m) + "]"
 
@@ -234,8 +274,13 @@ def main() -> None:
                     help="position: the 2026-12 ranking (PUMA axes, then EE distances); alignment: issue 14's")
     ap.add_argument("--origin", choices=(*ORIGINS, "all"), default="cm",
                     help="Σ_B's origin for --criterion alignment: the base CM, or ±a_0 from it [cm]")
+    ap.add_argument("--offsets", action="store_true",
+                    help="with --criterion alignment: PUMA chains with 90° joint offsets, arm-a alone (slow)")
     args = ap.parse_args()
     theta = np.deg2rad(THETA0_DEG)
+    if args.criterion == "alignment" and args.offsets:
+        offset_search(theta, args.radius, list(ORIGINS) if args.origin == "all" else [args.origin], args.top)
+        return
     if args.criterion == "alignment":
         alignment_search(theta, args.radius, list(ORIGINS) if args.origin == "all" else [args.origin], args.top)
         return
