@@ -25,7 +25,7 @@ MS = 1_000_000
 
 def robot_for(cfg: RunConfig) -> Robot:
     """The robot of the run's case, with the run's target velocity."""
-    robot = build_robot(cfg.case, balance_arm=cfg.balance_arm)
+    robot = build_robot(cfg.case, balance_arm=cfg.balance_arm, frames=cfg.frames)
     if cfg.wheel_torque_limit_nm != robot.wheel_torque_limit_nm:
         robot = replace(robot, wheel_torque_limit_nm=float(cfg.wheel_torque_limit_nm))
     return robot.with_target_velocity(np.array(cfg.target_velocity), np.deg2rad(cfg.target_angular_velocity_deg))
@@ -87,7 +87,9 @@ def build_system(cfg: RunConfig) -> System:
                                   codec=Codec(db, node="RWC", counter_tolerance=tol))
     eecs = {k: EndEffectorController(k, plant.gripper_wires[k],
                                      codec=Codec(db, node=f"EEC_{k.upper()}", counter_tolerance=tol)) for k in ARMS}
-    pcfg = PlannerConfig(case=cfg.case, method=cfg.method, balance_law=cfg.balance_law, cycle_ns=cfg.cycle_ns,
+    pcfg = PlannerConfig(case=cfg.case, method=cfg.method, balance_law=cfg.balance_law,
+                         balance_feedback=cfg.balance_feedback,
+                         base_feedback_gain=cfg.base_feedback_gain, cycle_ns=cfg.cycle_ns,
                          compute_ns=int(round(cfg.compute_ms * MS)),
                          gains=VelocityGains(cfg.k_position, cfg.k_orientation),
                          compensate_latency=cfg.compensate_latency, capture_policy=cfg.capture_policy,

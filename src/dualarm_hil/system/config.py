@@ -8,6 +8,8 @@ from typing import Any, Literal
 import numpy as np
 
 from dualarm_hil.robot.params import (
+    DEFAULT_FRAMES,
+    FRAMES,
     TARGET_ANGULAR_VELOCITY_DEG,
     TARGET_LINEAR_VELOCITY,
     VELOCITY_GAIN,
@@ -44,7 +46,14 @@ class RunConfig:
     k_orientation: float = VELOCITY_GAIN
     method: Literal["decomposed", "gjm"] = "decomposed"
     balance_law: Literal["eq77", "eq78"] = "eq77"
+    #: Case balance: Eq. (78) held at position level with feedback on the base CM's measured offset from its
+    #: start, on top of ``balance_law`` (`dualarm_hil.planner.inverse.position_level_balance`); False: the rate
+    #: law alone. ``base_feedback_gain`` is the feedback's gain [1/s].
+    balance_feedback: bool = True
+    base_feedback_gain: float = 2.0
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
+    #: The joint-axis and frame reconstruction (`dualarm_hil.robot.params.FRAMES`, docs/robot-model.md).
+    frames: Literal["2026-12", "2026-12-17"] = DEFAULT_FRAMES
     capture_policy: Literal["together", "each"] = "together"
     #: Beyond the paper: the planned joint rates rise linearly to their full value over this long [s] after
     #: the first plan; 0: as planned (`dualarm_hil.planner.rate_shaping`, docs/planner.md).
@@ -108,7 +117,8 @@ class RunConfig:
         if self.case not in ("dual", "balance"):
             problems.append(f"case must be 'dual' or 'balance', got {self.case!r}")
         for name, allowed in (("method", ("decomposed", "gjm")), ("balance_law", ("eq77", "eq78")),
-                              ("balance_arm", ("half-turn", "mirrored")), ("capture_policy", ("together", "each")),
+                              ("balance_arm", ("half-turn", "mirrored")), ("frames", tuple(FRAMES)),
+                              ("capture_policy", ("together", "each")),
                               ("activation", ("on_receipt", "next_sync"))):
             if getattr(self, name) not in allowed:
                 problems.append(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
@@ -119,7 +129,8 @@ class RunConfig:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("compute_ms", "camera_latency_ms", "gnc_latency_ms", "channel_latency_us",
                      "camera_position_noise_m", "camera_angle_noise_deg", "star_sensor_noise_deg",
-                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s", "drive_watchdog_ms"):
+                     "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s", "drive_watchdog_ms",
+                     "base_feedback_gain"):
             if not getattr(self, name) >= 0:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("target_velocity", "target_angular_velocity_deg"):
