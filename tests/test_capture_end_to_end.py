@@ -65,14 +65,16 @@ def test_case_dual_disturbs_the_free_floating_base_as_pinned(runs):
 
 
 @pytest.mark.slow
-def test_case_balance_holds_the_base_attitude_and_its_wheels_reach_their_torque_limit(runs):
+def test_case_balance_holds_the_base_attitude_and_its_wheels_stay_in_the_papers_band(runs):
     s = runs["balance"][0].summary
-    # paper: 0.75 deg; ours 0.035 deg (docs/reproduction.md)
-    assert s["max_base_attitude_deviation_deg"] == pytest.approx(0.03544, rel=0.05)
+    # paper: < 0.75 deg; ours 0.060 deg with the wheels limited to 0.8 N m (0.035 deg with 2 N m;
+    # docs/reproduction.md)
+    assert s["max_base_attitude_deviation_deg"] == pytest.approx(0.0600, rel=0.05)
     lo, hi = s["rw_torque_nm"]
-    # the peak wheel torque saturates at the controller's 2 N m limit (the paper's stays in [-0.75, 0.85] N m);
-    # -1.864 N m since Eq. (78) is held at position level by default (it was -1.9395 with Eq. 77 alone)
-    assert lo == pytest.approx(-1.864, rel=0.03) and hi == pytest.approx(2.0, abs=1e-9)
+    # the wheels reach their 0.8 N m limit both ways, inside the paper's Fig. 15 band [-0.75, 0.85] N m +-10 %
+    # (with the 2 N m limit before 2026-12-17 they went to -1.864 and 2.0 N m)
+    assert lo == pytest.approx(-0.8, abs=1e-9) and hi == pytest.approx(0.8, abs=1e-9)
+    assert -0.83 <= lo and hi <= 0.94
 
 
 @pytest.mark.slow

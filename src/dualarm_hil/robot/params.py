@@ -261,7 +261,10 @@ DRIVES: tuple[JointDrive, ...] = (
 WHEEL_INERTIA = 2.86e-2  # spin-axis inertia, kg·m² (Eq. 89)
 WHEEL_TRANSVERSE_INERTIA = 1.5e-2  # not in the paper: a thin rotor's transverse inertia ≈ half the spin one
 WHEEL_MASS = 5.0  # not in the paper: part of m_0, placed at the base CM
-WHEEL_TORQUE_LIMIT = 2.0  # N·m, not in the paper
+#: N·m, not in the paper: the largest round symmetric limit inside the band its Fig. 15 shows ([−0.75, 0.85]
+#: N·m, ±10 %: [−0.83, 0.94]); case balance then stays in that band and still captures at 15.04 s, the wheels
+#: at their limit in 15 % of the samples before capture (docs/reproduction.md). Case dual uses no wheel.
+WHEEL_TORQUE_LIMIT = 0.8
 
 # ---- Target (Eqs. 83–86) ------------------------------------------------------------------------------------
 
