@@ -161,13 +161,13 @@ def test_reaction_wheel_torque_turns_the_base_the_other_way():
     plant = Plant(build_robot("dual"))
 
     def spin_z(_t: float) -> None:
-        plant.wheel_wires[2].write_torque(1.0)
+        plant.wheel_wires[2].write_torque(0.5)  # below the wheel's 0.8 N·m limit
 
     for p in lockstep(plant, spin_z, 1.0, every_ms=100):
         assert np.linalg.norm(p.angular_momentum()) < 1e-9
     w_wheel = plant.wheel_speeds()[2]
     w_base = plant.state.base_body_rate()[2]
-    assert w_wheel == pytest.approx(1.0 / plant.robot.wheel_inertia, rel=0.02)  # ≈ τ t / J_w (base is heavy)
+    assert w_wheel == pytest.approx(0.5 / plant.robot.wheel_inertia, rel=0.02)  # ≈ τ t / J_w (base is heavy)
     assert w_base < 0 and abs(w_base) < 1e-3 * w_wheel
 
 
