@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
@@ -74,7 +76,8 @@ def ratio(repeat: int) -> None:
     also counts the time the process waited for a core, which the CPU time leaves out for both figures."""
     import os
 
-    from benchmarks.profile_run import mj_step_us, yardstick_us
+    sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script: profile_run is its sibling
+    from profile_run import mj_step_us, yardstick_us
 
     print(f"yardstick: numpy x + x on (2, 6, 3) = {yardstick_us():.2f} µs; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
