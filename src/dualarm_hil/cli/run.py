@@ -201,6 +201,11 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="hold the lockstep run to X times real time, (0, 1e6] (e.g. 1 to watch it with "
                         "--dashboard)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    g = p.add_argument_group("any setting")
+    g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="fixed",
+                   help="set any RunConfig field by the name `sweep --param` takes (repeatable), e.g. --set "
+                        "telemetry_stream_hz=200, --set target_velocity_y=0; --set fault=SPEC adds a fault; a field "
+                        "an option above also set to a value other than its default is refused")
     from dualarm_hil.cli.fault_options import add_fault_arguments
     from dualarm_hil.cli.run_realtime import add_realtime_arguments
 
@@ -213,20 +218,56 @@ def config_from_args(args: argparse.Namespace):
     from dualarm_hil.cli.fault_options import fault_options
     from dualarm_hil.system.config import RunConfig
 
+    kwargs: dict[str, Any] = dict(
+        target_velocity=args.target_velocity, target_angular_velocity_deg=args.target_omega,
+        k_position=args.k_position, k_orientation=args.k_orientation, method=args.method,
+        balance_law=args.balance_law, balance_feedback=args.balance_feedback,
+        base_feedback_gain=args.base_feedback_gain, balance_arm=args.balance_arm, frames=args.frames,
+        capture_policy=args.capture_policy, startup_ramp_s=args.startup_ramp,
+        wheel_torque_limit_nm=args.wheel_torque_limit, cycle_hz=args.cycle_hz, compute_ms=args.compute_ms,
+        camera_latency_ms=args.camera_latency_ms, gnc_latency_ms=args.gnc_latency_ms, activation=args.activation,
+        compensate_latency=args.compensate_latency, **bus_options(args), **fault_options(args))
+    if args.fixed:
+        kwargs = with_assignments(kwargs, args.fixed)
     try:
-        return RunConfig(case=args.case, seed=args.seed, t_max_s=args.t_max, target_velocity=args.target_velocity,
-                         target_angular_velocity_deg=args.target_omega, k_position=args.k_position,
-                         k_orientation=args.k_orientation, method=args.method, balance_law=args.balance_law,
-                         balance_feedback=args.balance_feedback,
-                         base_feedback_gain=args.base_feedback_gain,
-                         balance_arm=args.balance_arm, frames=args.frames, capture_policy=args.capture_policy,
-                         startup_ramp_s=args.startup_ramp,
-                         wheel_torque_limit_nm=args.wheel_torque_limit, cycle_hz=args.cycle_hz,
-                         compute_ms=args.compute_ms, camera_latency_ms=args.camera_latency_ms,
-                         gnc_latency_ms=args.gnc_latency_ms, activation=args.activation,
-                         compensate_latency=args.compensate_latency, **bus_options(args), **fault_options(args))
+        return RunConfig(case=args.case, seed=args.seed, t_max_s=args.t_max, **kwargs)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+
+
+def with_assignments(kwargs: dict[str, Any], texts: list[str]) -> dict[str, Any]:
+    """The RunConfig keywords of the options with every ``--set NAME=VALUE`` applied (`sweep`'s names and
+    values, `dualarm_hil.sweep.grid`). ``fault=`` adds to ``--fault``; a field that its own option already set
+    to a value other than RunConfig's default is refused, so that no setting is silently overridden."""
+    from dualarm_hil.sweep.grid import COMPONENTS, GridError, config_kwargs, parse_assignments, sweepable_fields
+    from dualarm_hil.system.config import RunConfig
+
+    own = {"case": "--case", "seed": "--seed", "t_max_s": "--t-max"}
+    fields = sweepable_fields()
+    for text in texts:
+        name = text.partition("=")[0].strip().replace("-", "_")
+        if name in own:
+            raise UserError(f"--set {text}: use {own[name]} instead")
+        if "=" in text and name not in fields and name not in ("fault", "faults"):
+            valid = ", ".join(kind.describe() for kind in fields.values())
+            raise UserError(f"--set {text}: no setting {name!r}; valid names: {valid}, fault")
+    try:
+        fixed = parse_assignments(texts)
+    except GridError as exc:
+        msg = str(exc)
+        raise UserError(msg if msg.startswith("--set") else f"--set: {msg}") from None
+    defaults = RunConfig()
+    out = dict(kwargs)
+    for name, value in fixed.items():
+        if name == "faults":
+            out["faults"] = tuple(out.get("faults", ())) + tuple(value)
+            continue
+        field = COMPONENTS[name][0] if name in COMPONENTS else name
+        if field in kwargs and kwargs[field] != getattr(defaults, field):
+            raise UserError(f"--set {name}={value!r}: {field} is already set by its own option "
+                            f"(to {kwargs[field]!r}); give it once")
+        out[name] = value
+    return config_kwargs(out)
 
 
 def bus_options(args: argparse.Namespace) -> dict[str, Any]:
