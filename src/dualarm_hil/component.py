@@ -10,6 +10,9 @@ import can
 
 #: Nanoseconds per second; all component time is integer nanoseconds.
 NS_PER_S = 1_000_000_000
+#: An instant that never comes [ns]: a deadline not armed, no event pending (later than any run, still a
+#: small int, so comparisons with it stay cheap).
+NEVER_NS = 1 << 62
 
 
 class ComponentError(RuntimeError):

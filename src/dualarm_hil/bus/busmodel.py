@@ -32,6 +32,7 @@ from dualarm_hil.bus.busmodel_faults import Babbler, Injection
 from dualarm_hil.bus.busmodel_stats import FrameRecord, FrameStats, bus_load, summarize
 from dualarm_hil.bus.channel import Broadcast, BroadcastPort, check_time
 from dualarm_hil.bus.channel_log import DEFAULT_CHANNEL_NAME, LogTarget, error_frame
+from dualarm_hil.component import NEVER_NS
 
 #: Bits from a frame's end (bus idle) back to where its trailing recessive stretch began: ACK delimiter and EOF
 #: (8) plus the intermission (3) after a frame; error delimiter (8) plus intermission after an error frame.
@@ -47,9 +48,6 @@ class QueuePolicy(StrEnum):
 
     PRIORITY = "priority"  # lowest identifier first (what CAN schedulability analysis assumes)
     FIFO = "fifo"  # in the order sent (a software queue in front of one mailbox: priority inversion)
-
-
-_INF = 1 << 62
 
 
 _Item = tuple[int, int, str, FrameRecord, can.Message]  # (identifier, sequence, node, record, frame)
@@ -206,7 +204,7 @@ class BusModel(BroadcastPort):
         self._recovery_need: dict[str, int] = {}
         #: Where the bus's current (or latest) stretch of recessive bits began, and when a recovery is due in it.
         self._recessive_since = 0
-        self._recover_at = _INF
+        self._recover_at = NEVER_NS
         #: The error-passive node that has just transmitted and the end of its suspend transmission.
         self._suspended: tuple[str, int] | None = None
         self.records: list[FrameRecord] = []
@@ -275,7 +273,7 @@ class BusModel(BroadcastPort):
     def next_event_ns(self) -> int | None:
         """The next transmission end, queue arrival or arbitration."""
         t = self._next_event()
-        return None if t >= _INF else t
+        return None if t >= NEVER_NS else t
 
     def settle_before(self, t_ns: int) -> None:
         """Run the bus up to ``t_ns``, finishing a transmission that ends at ``t_ns`` but starting nothing there.
@@ -366,7 +364,7 @@ class BusModel(BroadcastPort):
         heapq.heappush(self._arrivals, (t_ns, self._seq, b.node, rec, msg, index))
 
     def _next_event(self) -> int:
-        t = self._tx.t_done if self._tx is not None else _INF
+        t = self._tx.t_done if self._tx is not None else NEVER_NS
         if self._arrivals and self._arrivals[0][0] < t:
             t = self._arrivals[0][0]
         if self._tx is None and self._queues.n:
@@ -412,7 +410,7 @@ class BusModel(BroadcastPort):
             seen = (t - self._recessive_since) // (RECOVERY_SEQUENCE_BITS * self.bit_ns)
             for off in self._recovery_need:
                 self._recovery_need[off] -= seen
-            self._recover_at = _INF
+            self._recover_at = NEVER_NS
         _, _, node, rec, msg = item
         corrupt = False
         for rule in self._injections:
@@ -485,7 +483,7 @@ class BusModel(BroadcastPort):
             for index, b in enumerate(self._babblers):
                 if b.node == node and not b.period_ns:
                     self._push_babble(index, t)
-        self._recover_at = _INF
+        self._recover_at = NEVER_NS
         self._recessive_from(self._recessive_since)
 
     def _drop(self, rec: FrameRecord) -> None:

@@ -42,6 +42,7 @@ import numpy as np
 
 from dualarm_hil.bus.channel import Channel
 from dualarm_hil.component import (
+    NEVER_NS,
     Component,
     ComponentError,
     Job,
@@ -105,12 +106,9 @@ class _Cohort:
     slots: list[_Slot]
 
 
-_NEVER = 1 << 62
-
-
 def next_job_ns(jobs: Sequence[Job], t_ns: int) -> int:
     """The first instant at or after ``t_ns`` where one of ``jobs`` is due (`Job.due`)."""
-    best = _NEVER
+    best = NEVER_NS
     for job in jobs:
         phase, period = job.phase_ns, job.period_ns
         at = phase if t_ns <= phase else phase + -((phase - t_ns) // period) * period

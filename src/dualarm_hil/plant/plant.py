@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from dualarm_hil.component import NEVER_NS
 from dualarm_hil.plant.mjcf import build_mjcf
 from dualarm_hil.plant.sensors import Gyro, HandEyeCamera, StarSensor
 from dualarm_hil.plant.settings import PlantSettings, SensorNoise
@@ -25,7 +26,6 @@ from dualarm_hil.plant.wires import PlantGripperWire, PlantJointWire, PlantWheel
 from dualarm_hil.robot.params import ARMS, Robot
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx
 
-_NEVER = 1 << 62  # a deadline that never comes (int ns)
 Array = NDArray[np.float64]
 PLANT_PERIOD_NS = 1_000_000
 
@@ -92,8 +92,8 @@ class Plant:
         # again (a write refreshes it at the next latch); `advance` switches a drive off at that instant
         self._watchdog_ns = settings.drive_watchdog_ns
         self._written: list[int] = []  # actuators written since the last latch
-        self._deadline = [_NEVER] * self.model.nu  # armed by a drive's first write
-        self._next_deadline = _NEVER
+        self._deadline = [NEVER_NS] * self.model.nu  # armed by a drive's first write
+        self._next_deadline = NEVER_NS
         self._actuator_names = [f"actuator_{a}" for a in range(self.model.nu)]
         for i, a in enumerate(self.index.joint_actuators):
             self._actuator_names[int(a)] = f"JC_{'AB'[i // 6]}{i % 6 + 1}"
@@ -177,8 +177,8 @@ class Plant:
         self._pending[:] = 0.0
         self._ctrl[:] = 0.0
         self._written.clear()
-        self._deadline[:] = [_NEVER] * len(self._deadline)
-        self._next_deadline = _NEVER
+        self._deadline[:] = [NEVER_NS] * len(self._deadline)
+        self._next_deadline = NEVER_NS
         self.drive_trips.clear()
         self.t_ns = 0
         self.closed_at.clear()
@@ -240,7 +240,7 @@ class Plant:
         for a, deadline in enumerate(self._deadline):
             if deadline == t_ns:
                 self._pending[a] = self._ctrl[a] = 0.0
-                self._deadline[a] = _NEVER
+                self._deadline[a] = NEVER_NS
                 self.drive_trips.append({"drive": self._actuator_names[a], "t_s": t_ns / 1e9})
         self._next_deadline = min(self._deadline)
 
