@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from dualarm_hil.robot.params import ARMS, Robot, build_robot, mission_arms
+from dualarm_hil.robot.params import ARMS, Frames, Robot, build_robot, mission_arms
 from dualarm_hil.robot.rotations import matrix_from_euler_zyx
 
 Array = NDArray[np.float64]
@@ -85,8 +85,11 @@ class RunScene:
     @property
     def robot(self) -> Robot:
         """The robot of the run's case (and balance-arm mounting and frame reconstruction)."""
+        frames = self.config.get("frames", "2026-12")
+        if isinstance(frames, dict):  # a run on a reconstruction that has no name (RunConfig.as_dict)
+            frames = Frames.from_dict(frames)
         return build_robot(self.case, balance_arm=self.config.get("balance_arm", "half-turn"),  # type: ignore[arg-type]
-                           frames=self.config.get("frames", "2026-12"))
+                           frames=frames)
 
     @property
     def t_end(self) -> float:

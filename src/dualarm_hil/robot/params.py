@@ -230,6 +230,65 @@ class Frames:
     ee_rotation: Mat3
     origin: Vec3
 
+    def __post_init__(self) -> None:
+        """Refuse a reconstruction the kinematics cannot use, with every problem named: six unit joint axes, five
+        body-to-body rotations C_2..C_6, proper rotations (orthonormal, det +1) for the mounts and C_E, and a
+        finite 3-vector origin. A run built on a bad frame would fail deep in the planner, or silently plan nonsense."""
+        problems = []
+        axes = [np.asarray(k, float) for k in self.joint_axes]
+        if len(axes) != 6:
+            problems.append(f"joint_axes must hold 6 axes (k̂_1..k̂_6), got {len(axes)}")
+        for i, k in enumerate(axes, 1):
+            if k.shape != (3,) or not np.all(np.isfinite(k)) or abs(float(np.linalg.norm(k)) - 1.0) > 1e-9:
+                problems.append(f"joint axis k̂_{i} must be a unit 3-vector, got {k.tolist()}")
+        rots = [np.asarray(m, float) for m in self.joint_rotations]
+        if len(rots) != 5:
+            problems.append(f"joint_rotations must hold 5 rotations (C_2..C_6), got {len(rots)}")
+        named = [(f"joint rotation C_{i}", m) for i, m in enumerate(rots, 2)]
+        named += [(name, np.asarray(getattr(self, name), float))
+                  for name in ("mount_rotation_a", "mount_rotation_b_dual", "ee_rotation")]
+        for name, m in named:
+            if not _is_rotation(m):
+                problems.append(f"{name} must be a 3×3 rotation matrix (orthonormal, det +1), got {m.tolist()}")
+        origin = np.asarray(self.origin, float)
+        if origin.shape != (3,) or not np.all(np.isfinite(origin)):
+            problems.append(f"origin must be a finite 3-vector, got {origin.tolist()}")
+        if problems:
+            raise ValueError("bad frames: " + "; ".join(problems))
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when every axis, rotation and the origin are equal (the generated ``==`` cannot compare arrays)."""
+        if not isinstance(other, Frames):
+            return NotImplemented
+        a, b = self.as_dict(), other.as_dict()
+        return all(np.array_equal(np.asarray(a[k]), np.asarray(b[k])) for k in a)
+
+    def as_dict(self) -> dict[str, list]:
+        """Plain lists (summary.json's ``config.frames`` for a run on a reconstruction that has no name)."""
+        return {"joint_axes": [np.asarray(k, float).tolist() for k in self.joint_axes],
+                "joint_rotations": [np.asarray(m, float).tolist() for m in self.joint_rotations],
+                "mount_rotation_a": np.asarray(self.mount_rotation_a, float).tolist(),
+                "mount_rotation_b_dual": np.asarray(self.mount_rotation_b_dual, float).tolist(),
+                "ee_rotation": np.asarray(self.ee_rotation, float).tolist(),
+                "origin": np.asarray(self.origin, float).tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Frames:
+        """The inverse of `as_dict` (a run folder's ``config.frames`` back into the model, e.g. to render it)."""
+        try:
+            return cls(tuple(np.asarray(k, float) for k in d["joint_axes"]),
+                       tuple(np.asarray(m, float) for m in d["joint_rotations"]),
+                       np.asarray(d["mount_rotation_a"], float), np.asarray(d["mount_rotation_b_dual"], float),
+                       np.asarray(d["ee_rotation"], float), np.asarray(d["origin"], float))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"bad frames: not a Frames dict ({type(exc).__name__}: {exc})") from None
+
+
+def _is_rotation(m: NDArray[np.float64]) -> bool:
+    """Whether ``m`` is a proper 3×3 rotation (to 1e-9)."""
+    return (m.shape == (3, 3) and bool(np.all(np.isfinite(m))) and np.allclose(m @ m.T, np.eye(3), atol=1e-9)
+            and abs(float(np.linalg.det(m)) - 1.0) < 1e-9)
+
 
 FrameSet = Literal["2026-12", "2026-12-17"]
 #: The reconstructions by name. "2026-12": the position search of docs/robot-model.md (Σ_B at the base CM), the
@@ -306,18 +365,26 @@ def _arm(mount_position: Vec3, mount_rotation: Mat3, frames: Frames, links: tupl
     )
 
 
+def resolve_frames(frames: FrameSet | Frames) -> Frames:
+    """A reconstruction by name (`FRAMES`) or given as it is: a `Frames` object, e.g. a candidate of
+    ``tools/joint_axes_search.py --criterion capture``, which has no name."""
+    if isinstance(frames, Frames):
+        return frames
+    if isinstance(frames, str) and frames in FRAMES:
+        return FRAMES[frames]
+    raise ValueError(f"unknown frames {frames!r}: expected one of {', '.join(FRAMES)} or a Frames object")
+
+
 def build_robot(case: Case = "dual", *, balance_arm: BalanceArm = "half-turn",
-                frames: FrameSet = DEFAULT_FRAMES) -> Robot:
+                frames: FrameSet | Frames = DEFAULT_FRAMES) -> Robot:
     """The robot of Sect. 4.2 (case ``dual``, arm-b reaching handle b) or Sect. 4.3 (case ``balance``).
 
     In case ``balance`` arm-b sits at b_0^b = −b_0^a (Eq. 88): ``half-turn`` mounts an identical arm turned by
     R_y(180°) (the paper's "two full identical arms"; Eq. 76 then holds in x and z only), ``mirrored`` mounts
     the point-reflected, mirror-image arm (Eq. 76 holds exactly; see docs/robot-model.md). ``frames`` names the
-    joint-axis and frame reconstruction (`FRAMES`).
+    joint-axis and frame reconstruction (`FRAMES`), or is one (a `Frames`).
     """
-    if frames not in FRAMES:
-        raise ValueError(f"unknown frames {frames!r}: expected one of {', '.join(FRAMES)}")
-    fr = FRAMES[frames]
+    fr = resolve_frames(frames)
     arm_a = _arm(BASE_B0, fr.mount_rotation_a, fr)
     if case == "dual":
         arm_b = _arm(MOUNT_POSITION_B_DUAL, fr.mount_rotation_b_dual, fr)

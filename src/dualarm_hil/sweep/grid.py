@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +43,16 @@ class FieldKind:
         return f"{self.name} ({'|'.join(self.choices)})" if self.choices else f"{self.name} ({self.kind})"
 
 
+def _named_choices(hint: Any) -> Any:
+    """The Literal of a union such as ``frames``' ``FrameSet | Frames``: a sweep's values are text, so it sweeps
+    the named choices (a Frames object is given in Python only)."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        literals = [a for a in typing.get_args(hint) if typing.get_origin(a) is typing.Literal]
+        if len(literals) == 1:
+            return literals[0]
+    return hint
+
+
 def sweepable_fields() -> dict[str, FieldKind]:
     """Every RunConfig field with a numeric, boolean or choice value, by name."""
     hints = typing.get_type_hints(RunConfig)
@@ -49,7 +60,7 @@ def sweepable_fields() -> dict[str, FieldKind]:
     for f in dataclasses.fields(RunConfig):
         if f.name in NOT_SWEPT:
             continue
-        hint = hints[f.name]
+        hint = _named_choices(hints[f.name])
         if typing.get_origin(hint) is typing.Literal:
             out[f.name] = FieldKind(f.name, "choice", tuple(str(a) for a in typing.get_args(hint)))
         elif hint in (bool, int, float):

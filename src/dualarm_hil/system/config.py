@@ -14,6 +14,8 @@ from dualarm_hil.robot.params import (
     TARGET_LINEAR_VELOCITY,
     VELOCITY_GAIN,
     WHEEL_TORQUE_LIMIT,
+    Frames,
+    FrameSet,
 )
 from dualarm_hil.system.fault_spec import FaultSpec, parse_fault
 
@@ -52,8 +54,9 @@ class RunConfig:
     balance_feedback: bool = True
     base_feedback_gain: float = 2.0
     balance_arm: Literal["half-turn", "mirrored"] = "half-turn"
-    #: The joint-axis and frame reconstruction (`dualarm_hil.robot.params.FRAMES`, docs/robot-model.md).
-    frames: Literal["2026-12", "2026-12-17"] = DEFAULT_FRAMES
+    #: The joint-axis and frame reconstruction: a name of `dualarm_hil.robot.params.FRAMES` (docs/robot-model.md),
+    #: or a `Frames` object itself (a candidate of ``tools/joint_axes_search.py --criterion capture``).
+    frames: FrameSet | Frames = DEFAULT_FRAMES
     capture_policy: Literal["together", "each"] = "together"
     #: Beyond the paper: the planned joint rates rise linearly to their full value over this long [s] after
     #: the first plan; 0: as planned (`dualarm_hil.planner.rate_shaping`, docs/planner.md).
@@ -117,11 +120,13 @@ class RunConfig:
         if self.case not in ("dual", "balance"):
             problems.append(f"case must be 'dual' or 'balance', got {self.case!r}")
         for name, allowed in (("method", ("decomposed", "gjm")), ("balance_law", ("eq77", "eq78")),
-                              ("balance_arm", ("half-turn", "mirrored")), ("frames", tuple(FRAMES)),
+                              ("balance_arm", ("half-turn", "mirrored")),
                               ("capture_policy", ("together", "each")),
                               ("activation", ("on_receipt", "next_sync"))):
             if getattr(self, name) not in allowed:
                 problems.append(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
+        if not isinstance(self.frames, Frames) and self.frames not in FRAMES:
+            problems.append(f"frames must be one of {', '.join(FRAMES)} or a Frames object; got {self.frames!r}")
         if not self.t_max_s > 0:
             problems.append(f"t_max_s must be > 0, got {self.t_max_s!r}")
         for name in ("k_position", "k_orientation", "cycle_hz", "record_hz", "wheel_torque_limit_nm"):
@@ -241,6 +246,8 @@ class RunConfig:
         d["target_angular_velocity_deg"] = list(self.target_angular_velocity_deg)
         d["node_jitter_us"] = {node: us for node, us in self.node_jitter_us}
         d["faults"] = [str(f) for f in self.faults]
+        if isinstance(self.frames, Frames):
+            d["frames"] = self.frames.as_dict()
         return d
 
 
