@@ -22,20 +22,42 @@ lie at X_h ± a_0 from the CM.
 ``--offsets`` (with ``--criterion alignment``) also lets θ_i = 0 lie away from the aligned-bodies pose: PUMA
 chains of family P only, joints 1–5 offset by multiples of 90° (1024 offsets; J6's is absorbed by C_E), ranked by
 arm-a's EE-to-handle angle alone (about 100 s per origin).
-Run: python3 tools/joint_axes_search.py [--top N] [--radius M] [--criterion position|alignment]
-     [--origin cm|paf+|paf-|all] [--offsets]
+``--criterion capture`` (issue 14, the case-A done-when) runs the capture itself for every plausible
+reconstruction: PUMA chains of both families (no joint offsets) that put both EEs within ``--radius`` of their
+handles with σ_min(J_m) at Θ0 above ``--smin``, for each Σ_B origin of ``--origin``, each arm-b mount (case A)
+within ``--radius`` and each of the 24 axis-aligned EE frames C_E (common to both arms). A chain whose k̂_1
+differs only in sign from a kept one is left out: θ_1 = 0 at Θ0, so the twin is the same arm with joint 1 counted
+the other way. Each candidate becomes a `Frames` and runs case A (dual) and case B (balance) in lockstep with
+the default, calibrated gains (K = 0.28) up to ``--t-max``, ranked by the alignment criterion (``--top N``: only
+the best N); a line per candidate as it goes, then the table with the done-when bands (case A base attitude
+change 4.93° ± 30 % at capture, case A capture 22.5 s ± 10 %, case B capture 15.7 s ± 10 %); ``--json FILE``
+writes the rows, ``--table FILE`` prints such a file's table again.
+Run: python3 tools/joint_axes_search.py [--top N] [--radius M] [--criterion position|alignment|capture]
+     [--origin cm|paf+|paf-|all] [--offsets] [--smin S] [--t-max S] [--workers N] [--json FILE] [--table FILE]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dualarm_hil.robot.params import BASE_A0, BASE_B0, HANDLE_POSITIONS, LINKS, MOUNT_POSITION_B_DUAL, THETA0_DEG
+from dualarm_hil.robot.params import (
+    BASE_A0,
+    BASE_B0,
+    HANDLE_POSITIONS,
+    LINKS,
+    MOUNT_POSITION_B_DUAL,
+    THETA0_DEG,
+    Frames,
+)
 
 ELEMENTARY = {
     "I": np.eye(3),
@@ -266,18 +288,262 @@ def fmt_rot(m: np.ndarray) -> str:
     return "[" + ";".join(" ".join(f"{int(v):+d}" for v in row) for row in m) + "]"
 
 
+# ---- --criterion capture -----------------------------------------------------------------------------------
+
+#: The done-when bands of issue 14: case A base attitude change 4.93° ± 30 %, case A capture 22.5 s ± 10 %,
+#: case B capture 15.7 s ± 10 % (the paper's Sect. 4.2 and 4.3).
+BANDS = {"attitude_a_deg": (4.93 * 0.7, 4.93 * 1.3), "capture_a_s": (22.5 * 0.9, 22.5 * 1.1),
+         "capture_b_s": (15.7 * 0.9, 15.7 * 1.1)}
+AXIS_NAMES = {tuple(v.astype(int)): n for n, v in SIGNED_AXES.items()}
+
+
+@dataclass
+class FrameCandidate:
+    """One whole reconstruction the capture search runs: a chain, Σ_B's origin, arm-b's mount in case A and the
+    EE frame C_E, with its figures at Θ0 (EE-to-handle angles [°] and distances [m], σ_min(J_m))."""
+
+    origin: str
+    chain: Candidate
+    mount_b: np.ndarray
+    ee_rotation: np.ndarray
+    angle_a: float
+    angle_b: float
+    err_a: float
+    err_b: float
+    smin: float
+
+    @property
+    def alignment(self) -> float:
+        """The alignment criterion: the larger EE-to-handle angle at Θ0 [°] (smaller is better)."""
+        return max(self.angle_a, self.angle_b)
+
+    @property
+    def axes_label(self) -> str:
+        """The joint axes as text, e.g. ``+x,+z,-z,-x,+y,+x``."""
+        return ",".join(AXIS_NAMES.get(tuple(np.round(k).astype(int)), "?") for k in self.chain.axes)
+
+    def frames(self) -> Frames:
+        """The candidate as the model's `Frames`, which a `RunConfig` (``frames=``) runs."""
+        return Frames(tuple(np.array(k, float) for k in self.chain.axes),
+                      tuple(np.array(m, float) for m in self.chain.rotations),
+                      np.array(self.chain.mount, float), np.array(self.mount_b, float),
+                      np.array(self.ee_rotation, float), np.array(ORIGINS[self.origin], float))
+
+
+def puma_and_smin(cand: Candidate, theta: np.ndarray) -> tuple[bool, float]:
+    """Whether a chain has the PUMA axis pattern, and σ_min(J_m) of arm-a at ``theta`` (the same for arm-b: the
+    same chain mounted elsewhere is a rigid motion of it)."""
+    pe, ps, ks, _ = chain(BASE_B0, cand, theta)
+    dots = [abs(ks[i] @ ks[i + 1]) for i in range(5)]
+    puma = dots[0] < 1e-9 and abs(dots[1] - 1) < 1e-9 and all(d < 1e-9 for d in dots[2:])
+    J = np.vstack([np.cross(ks, pe - ps).T, ks.T])
+    return puma, float(np.linalg.svd(J, compute_uv=False)[-1])
+
+
+def capture_candidates(theta: np.ndarray, radius: float, smin_min: float, origins: list[str]
+                       ) -> list[FrameCandidate]:
+    """Every plausible reconstruction, best alignment first: PUMA chains of families S and P with both EEs within
+    ``radius`` of their handles and σ_min(J_m) > ``smin_min`` at ``theta``, per origin, arm-b mount and C_E; the
+    twins that differ only in k̂_1's sign are left out (θ_1 = 0 at Θ0: the same arm)."""
+    assert abs(theta[0]) < 1e-12, "the k̂_1 twins are the same arm only where θ_1 = 0"
+    out = []
+    for origin in origins:
+        handles = {k: v + ORIGINS[origin] for k, v in HANDLE_POSITIONS.items()}
+        for gen in (candidates_s, candidates_p):
+            for err_a, c in gen(theta, radius, handles["a"]):
+                if float(np.sum(c.axes[0])) < 0:  # the twin with k̂_1 positive is the one kept
+                    continue
+                puma, smin = puma_and_smin(c, theta)
+                if not puma or smin <= smin_min:
+                    continue
+                A6a = chain(BASE_B0, c, theta)[3]
+                for mb in ALL24:
+                    pe_b, _, _, A6b = chain(MOUNT_POSITION_B_DUAL, Candidate(c.family, mb, c.rotations, c.axes, ""),
+                                            theta)
+                    err_b = float(np.linalg.norm(pe_b - handles["b"]))
+                    if err_b >= radius:
+                        continue
+                    for CE in ALL24:
+                        ang_a = float(np.rad2deg(np.linalg.norm(Rotation.from_matrix(A6a @ CE).as_rotvec())))
+                        ang_b = float(np.rad2deg(np.linalg.norm(Rotation.from_matrix(A6b @ CE).as_rotvec())))
+                        out.append(FrameCandidate(origin, c, mb, CE, ang_a, ang_b, err_a, err_b, smin))
+    out.sort(key=lambda fc: (fc.alignment, fc.origin, fc.axes_label))
+    return out
+
+
+def run_cases(frames: Frames, t_max_s: float) -> dict[str, Any]:
+    """Case A (dual) and case B (balance) of one reconstruction, lockstep, the default gains, no plots: the
+    figures the done-when names (capture times, the critical arm, case A's ``base_attitude_change_deg``: at
+    capture, or at the run's end without one) and each run's outcome (``captured``, ``no_capture``, ``fault_stop``)."""
+    from dualarm_hil.system.config import RunConfig
+    from dualarm_hil.system.lockstep_run import run_capture
+
+    a = run_capture(RunConfig(case="dual", frames=frames, t_max_s=t_max_s), plots=False).summary
+    b = run_capture(RunConfig(case="balance", frames=frames, t_max_s=t_max_s), plots=False).summary
+    att = a.get("base_attitude_change_deg")
+    return {"outcome_a": a["outcome"], "end_a_s": a["sim_time_s"], "capture_a_s": a["capture_time_s"],
+            "in_box_a_s": a["capture_analysis"]["in_box_time_by_arm_s"],
+            "critical_arm_a": a["capture_analysis"]["critical_arm"],
+            "attitude_a_zyx_deg": att, "attitude_a_deg": None if att is None else float(np.linalg.norm(att)),
+            "outcome_b": b["outcome"], "end_b_s": b["sim_time_s"], "capture_b_s": b["capture_time_s"]}
+
+
+def in_band(name: str, value: float | None) -> bool:
+    """Whether a figure lies in its done-when band (`BANDS`); a run without capture never does."""
+    lo, hi = BANDS[name]
+    return value is not None and lo <= value <= hi
+
+
+def judge(row: dict[str, Any]) -> dict[str, Any]:
+    """Set a row's ``meets`` (each band) and ``meets_all``. The attitude band counts only with a case-A capture:
+    the done-when's figure is the change at capture, and without one the summary's is the change at t_max."""
+    row["meets"] = {k: in_band(k, row[k]) and (k != "attitude_a_deg" or row["capture_a_s"] is not None)
+                    for k in BANDS}
+    row["meets_all"] = all(row["meets"].values())
+    return row
+
+
+def capture_row(rank: int, fc: FrameCandidate, res: dict[str, Any], named: dict[str, Frames]) -> dict[str, Any]:
+    """One row of the capture table: the candidate, its runs and the bands it meets."""
+    frames = fc.frames()
+    row = {"rank": rank, "origin": fc.origin, "family": fc.chain.family, "axes": fc.axes_label,
+           "mount_a": fmt_rot(fc.chain.mount), "mount_b": fmt_rot(fc.mount_b), "ee_rotation": fmt_rot(fc.ee_rotation),
+           "label": fc.chain.label, "angle_a_deg": fc.angle_a, "angle_b_deg": fc.angle_b, "err_a_m": fc.err_a,
+           "err_b_m": fc.err_b, "smin": fc.smin, "named": next((n for n, f in named.items() if f == frames), None),
+           **res}
+    return judge(row)
+
+
+def _fmt_s(v: float | None, outcome: str) -> str:
+    """A capture time, or why there is none: ``  none`` (no capture by t_max), ``  stop`` (a fault stop), …"""
+    if v is not None:
+        return f"{v:6.2f}"
+    return {"no_capture": "  none", "fault_stop": "  stop"}.get(outcome, f"{outcome[:6]:>6}")
+
+
+def fmt_capture_row(row: dict[str, Any]) -> str:
+    """A table line: rank, origin, axes, C_E, Θ0 angles, case A capture (critical arm) and attitude, case B capture,
+    the bands met (A° A s B s, ✓/✗) and the name where the candidate is a named reconstruction."""
+    ok = "".join("✓" if row["meets"][k] else "✗" for k in BANDS)
+    att = "  none" if row["attitude_a_deg"] is None else f"{row['attitude_a_deg']:5.2f}°"
+    crit = row["critical_arm_a"] or "-"
+    name = f"  = {row['named']}" if row["named"] else ""
+    return (f"{row['rank']:4d} {row['origin']:5} {row['axes']:17} a{row['mount_a']} b{row['mount_b']} "
+            f"C_E={row['ee_rotation']} {row['angle_a_deg']:5.1f}° {row['angle_b_deg']:5.1f}° "
+            f"A {_fmt_s(row['capture_a_s'], row['outcome_a'])} s ({crit}) {att}  "
+            f"B {_fmt_s(row['capture_b_s'], row['outcome_b'])} s  {ok}{name}")
+
+
+def capture_search(theta: np.ndarray, radius: float, origins: list[str], top: int | None, smin_min: float,
+                   t_max_s: float, workers: int, json_path: str | None) -> list[dict[str, Any]]:
+    """Run the capture of every plausible reconstruction (`capture_candidates`), or of the best ``top`` by the
+    alignment criterion; print a line per candidate as it finishes, then the table sorted by rank."""
+    from dualarm_hil.robot.params import FRAMES
+
+    t0 = time.monotonic()
+    cands = capture_candidates(theta, radius, smin_min, origins)
+    n_chains = len({(fc.origin, fc.chain.label, fmt_rot(fc.chain.mount)) for fc in cands})
+    by_origin = {o: sum(fc.origin == o for fc in cands) for o in origins}
+    print(f"{len(cands)} candidates ({n_chains} PUMA chains × arm-b mounts × 24 C_E; σ_min(J_m) > {smin_min}, both "
+          f"EEs within {radius * 100:.0f} cm; k̂_1 twins left out) by origin: {by_origin} "
+          f"({time.monotonic() - t0:.0f} s)", flush=True)
+    run = cands if top is None else cands[:top]
+    if top is not None and top < len(cands):
+        print(f"running the best {len(run)} by the alignment criterion (max EE-to-handle angle at Θ0 "
+              f"≤ {run[-1].alignment:.1f}°)", flush=True)
+    print(f"case A and B lockstep, K = default, t_max {t_max_s:g} s, {workers} worker(s); bands: "
+          + ", ".join(f"{k} [{lo:.2f}, {hi:.2f}]" for k, (lo, hi) in BANDS.items()), flush=True)
+    rows: list[dict[str, Any]] = []
+    jobs = [(i + 1, fc) for i, fc in enumerate(run)]
+
+    def done(rank: int, fc: FrameCandidate, res: dict[str, Any]) -> None:
+        rows.append(capture_row(rank, fc, res, FRAMES))
+        print(f"[{len(rows):3d}/{len(jobs)} {time.monotonic() - t0:5.0f} s] {fmt_capture_row(rows[-1])}", flush=True)
+
+    if workers <= 1:
+        for rank, fc in jobs:
+            done(rank, fc, run_cases(fc.frames(), t_max_s))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [(rank, fc, pool.submit(run_cases, fc.frames(), t_max_s)) for rank, fc in jobs]
+            for rank, fc, fut in futures:
+                done(rank, fc, fut.result())
+    rows.sort(key=lambda r: r["rank"])
+    wall = time.monotonic() - t0
+    print(f"\ncapture search: {len(rows)} candidates run in {wall:.0f} s")
+    print_capture_table(rows)
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump({"candidates": len(cands), "run": len(rows), "wall_s": wall, "t_max_s": t_max_s,
+                       "smin_min": smin_min, "radius_m": radius, "origins": origins, "bands": BANDS,
+                       "rows": rows}, fh, indent=1)
+    return rows
+
+
+#: What `print_capture_table` reads from each row of a ``--json`` file.
+ROW_KEYS = ("rank", "origin", "axes", "mount_a", "mount_b", "ee_rotation", "angle_a_deg", "angle_b_deg", "named",
+            "capture_a_s", "outcome_a", "critical_arm_a", "attitude_a_deg", "capture_b_s", "outcome_b")
+
+
+def print_capture_table(rows: list[dict[str, Any]]) -> None:
+    """The table of a capture search, by rank, and how many candidates meet each band and all three."""
+    print("rank by max EE-to-handle angle at Θ0; case A: capture (critical arm), base attitude change at capture "
+          "(at t_max without one); case B: capture; bands met ✓/✗: case A attitude, case A capture, case B capture")
+    for row in rows:
+        print(fmt_capture_row(judge(row)))
+    meets = [r for r in rows if r["meets_all"]]
+    print(f"{len(meets)} candidate(s) meet all three bands" + (": ranks " + ", ".join(str(r["rank"]) for r in meets)
+                                                              if meets else ""))
+    for k in BANDS:
+        print(f"  {k}: {sum(r['meets'][k] for r in rows)} in band")
+    print(f"  case A captured by t_max: {sum(r['capture_a_s'] is not None for r in rows)}, case B: "
+          f"{sum(r['capture_b_s'] is not None for r in rows)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--top", type=int, default=10, help="rows to print per family")
+    ap.add_argument("--top", type=int, default=None,
+                    help="rows to print per family (10); with --criterion capture: run only the best N (all)")
     ap.add_argument("--radius", type=float, default=0.06, help="keep candidates whose EE-a is this close [m]")
-    ap.add_argument("--criterion", choices=("position", "alignment"), default="position",
-                    help="position: the 2026-12 ranking (PUMA axes, then EE distances); alignment: issue 14's")
+    ap.add_argument("--criterion", choices=("position", "alignment", "capture"), default="position",
+                    help="position: the 2026-12 ranking (PUMA axes, then EE distances); alignment: issue 14's; "
+                         "capture: run case A and B for every plausible reconstruction")
     ap.add_argument("--origin", choices=(*ORIGINS, "all"), default="cm",
                     help="Σ_B's origin for --criterion alignment: the base CM, or ±a_0 from it [cm]")
     ap.add_argument("--offsets", action="store_true",
                     help="with --criterion alignment: PUMA chains with 90° joint offsets, arm-a alone (slow)")
+    ap.add_argument("--smin", type=float, default=0.05,
+                    help="with --criterion capture: keep chains with σ_min(J_m) at Θ0 above this")
+    ap.add_argument("--t-max", type=float, default=30.0,
+                    help="with --criterion capture: each run's t_max [s] (30: past every done-when band)")
+    ap.add_argument("--workers", type=int, default=1, help="with --criterion capture: worker processes")
+    ap.add_argument("--json", metavar="FILE", help="with --criterion capture: write the rows to FILE")
+    ap.add_argument("--table", metavar="FILE", help="print the table of a --criterion capture --json FILE again "
+                                                   "(nothing is run)")
     args = ap.parse_args()
+    for name, ok in (("--top", args.top is None or args.top >= 1), ("--radius", args.radius > 0),
+                     ("--smin", args.smin >= 0), ("--t-max", 0 < args.t_max <= 86400),
+                     ("--workers", args.workers >= 1)):
+        if not ok:
+            ap.error(f"{name} out of range: {getattr(args, name[2:].replace('-', '_'))!r}")
+    if args.table:
+        try:
+            with open(args.table) as fh:
+                rows = json.load(fh)["rows"]
+            missing = {k for row in rows for k in ROW_KEYS if k not in row}
+            if missing:
+                raise KeyError(", ".join(sorted(missing)))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            ap.error(f"--table {args.table!r}: not a capture search's --json file ({type(exc).__name__}: {exc})")
+        print_capture_table(rows)
+        return
     theta = np.deg2rad(THETA0_DEG)
+    origins = list(ORIGINS) if args.origin == "all" else [args.origin]
+    if args.criterion == "capture":
+        capture_search(theta, args.radius, origins, args.top, args.smin, args.t_max, args.workers, args.json)
+        return
+    if args.top is None:
+        args.top = 10
     if args.criterion == "alignment" and args.offsets:
         offset_search(theta, args.radius, list(ORIGINS) if args.origin == "all" else [args.origin], args.top)
         return
