@@ -51,17 +51,44 @@ def detections(cfg: Any, nodes: dict[str, dict[str, Any]]) -> list[dict[str, Any
 def reaction_time_s(nodes: dict[str, dict[str, Any]], found: list[dict[str, Any]]) -> float | None:
     """When the run reacted to a fault: the planner's stop or its first held arm, or (the planner lost) the
     first JC watchdog stop."""
-    sup = nodes.get("PLANNER", {}).get("supervision", {})
-    times = [r["t_s"] for r in sup.get("responses", []) if r["response"] in ("stop", "hold_arm")]
-    times += [d["t_s"] for d in found if d["by"] != "PLANNER"]
+    times = _planner_reactions(nodes) + [d["t_s"] for d in found if d["by"] != "PLANNER"]
     return min(times) if times else None
+
+
+def _planner_reactions(nodes: dict[str, dict[str, Any]]) -> list[float]:
+    sup = nodes.get("PLANNER", {}).get("supervision", {})
+    return [r["t_s"] for r in sup.get("responses", []) if r["response"] in ("stop", "hold_arm")]
+
+
+def watchdog_holds(nodes: dict[str, dict[str, Any]]) -> list[tuple[str, float, float | None]]:
+    """Each JC watchdog stop as (JC, entered SAFE_HOLD [s], left it [s] or None): a JC that hears no command for
+    its watchdog limit stops its own joint, and the planner may RESET it later (a lossy bus), which ends it."""
+    holds = []
+    for name, rep in nodes.items():
+        if not name.startswith("JC_"):
+            continue
+        start = None
+        for t, _old, new, cause in rep.get("transitions", []):
+            if start is None and new == "SAFE_HOLD" and cause == "watchdog":
+                start = t / 1e9
+            elif start is not None and new != "SAFE_HOLD":
+                holds.append((name, start, t / 1e9))
+                start = None
+        if start is not None:
+            holds.append((name, start, None))
+    return sorted(holds, key=lambda h: h[1])
 
 
 def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: float | None,
            until_s: float | None = None) -> dict[str, Any]:
-    """Whether the robot stayed safe: no joint beyond its angle limit over the run, and every live joint the
-    reaction stopped at rest ``REACTION_S`` after it (a dead or hung JC's joint is not live: it is free, or
-    driven by the last torque until its drive's watchdog switches it off)."""
+    """Whether the robot stayed safe: no joint beyond its angle limit over the run, and every live joint a
+    reaction stopped at rest from ``REACTION_S`` after it (a dead or hung JC's joint is not live: it is free, or
+    driven by the last torque until its drive's watchdog switches it off).
+
+    Two reactions stop joints. The planner's stop (every live joint) or held arm (that arm's) holds them to the
+    end of the run. A JC's watchdog stop holds that JC's joint only, until the JC leaves SAFE_HOLD (a RESET
+    after the planner is heard again, as on a lossy bus) or to the end (the planner really lost, so every JC
+    stops). ``t_react_s`` is reported as the run's reaction time (`reaction_time_s`)."""
     col = {name: i for i, name in enumerate(COLUMNS)}
     if until_s is not None and len(table):
         table = table[table[:, col["t_s"]] <= until_s]
@@ -70,19 +97,30 @@ def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: 
         theta = table[:, [col[f"theta_{j}_rad"] for j in _JOINTS]]
         violation = max(0.0, float(np.max(np.abs(theta))) - JOINT_ANGLE_LIMIT_RAD)
     not_live = {f.node for f in cfg.faults if f.kind in NOT_LIVE_KINDS}
-    held = set(nodes.get("PLANNER", {}).get("supervision", {}).get("held_arms", []))
-    stopped = nodes.get("PLANNER", {}).get("supervision", {}).get("stopped_s") is not None or not held
-    reacting = [j for j in _JOINTS if f"JC_{j.upper()}" not in not_live and (stopped or j[0] in held)]
+    sup = nodes.get("PLANNER", {}).get("supervision", {})
+    held = set(sup.get("held_arms", []))
+    # (joint, from [s], to [s] or None): where each stopped live joint has to be at rest
+    windows: list[tuple[str, float, float | None]] = []
+    planner = _planner_reactions(nodes)
+    if planner:
+        stopped = sup.get("stopped_s") is not None or not held
+        windows += [(j, min(planner) + REACTION_S, None) for j in _JOINTS
+                    if f"JC_{j.upper()}" not in not_live and (stopped or j[0] in held)]
+    windows += [(jc[3:].lower(), t0 + REACTION_S, t1) for jc, t0, t1 in watchdog_holds(nodes) if jc not in not_live]
     rate_after = None
-    if t_react_s is not None and len(table) and reacting:
-        rows = table[:, col["t_s"]] >= t_react_s + REACTION_S
-        if rows.any():
-            rates = table[np.ix_(rows, [col[f"rate_{j}_rad_s"] for j in reacting])]
-            rate_after = float(np.max(np.abs(rates)))
+    checked: set[str] = set()
+    if t_react_s is not None and len(table):
+        t = table[:, col["t_s"]]
+        for joint, t_from, t_to in windows:
+            rows = (t >= t_from) & (t < t_to if t_to is not None else True)
+            if rows.any():
+                rate = float(np.max(np.abs(table[rows, col[f"rate_{joint}_rad_s"]])))
+                rate_after = rate if rate_after is None else max(rate_after, rate)
+            checked.add(f"JC_{joint.upper()}")
     unsafe = violation > 0.0 or (rate_after is not None and rate_after > AT_REST_RAD_S)
     return {"unsafe": bool(unsafe), "max_limit_violation_rad": violation,
             "max_live_joint_rate_after_reaction_rad_s": rate_after, "reaction_t_s": t_react_s,
-            "live_joints_checked": [f"JC_{j.upper()}" for j in reacting] if t_react_s is not None else []}
+            "live_joints_checked": [f"JC_{j.upper()}" for j in _JOINTS if f"JC_{j.upper()}" in checked]}
 
 
 def outcome(status: str, captured: bool, degraded: bool, unsafe: bool, injected: bool, detected: bool) -> str:
