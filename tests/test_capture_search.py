@@ -121,3 +121,24 @@ def test_a_capture_table_is_printed_again_from_its_json(search: ModuleType, tmp_
     with pytest.raises(SystemExit) as exc:
         search.main()
     assert exc.value.code == 2 and "not a capture search's --json file" in capsys.readouterr().err
+
+
+def test_an_interrupted_capture_search_keeps_the_rows_it_ran(search: ModuleType, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    fc = candidate_2026_12(search)
+    monkeypatch.setattr(search, "capture_candidates", lambda *a: [fc, fc, fc])
+    outcomes = iter([results(22.54, 2.73, 15.04)])
+
+    def run_cases(*_a: object) -> dict[str, object]:
+        try:
+            return next(outcomes)
+        except StopIteration:
+            raise KeyboardInterrupt from None
+
+    monkeypatch.setattr(search, "run_cases", run_cases)
+    path = tmp_path / "capture.json"
+    with pytest.raises(KeyboardInterrupt):
+        search.capture_search(np.zeros(6), 0.06, ["cm"], None, 0.05, 30.0, 1, str(path))
+    saved = json.loads(path.read_text())
+    assert saved["complete"] is False and saved["candidates"] == 3 and saved["run"] == 1
+    assert [r["capture_a_s"] for r in saved["rows"]] == [22.54]

@@ -31,7 +31,8 @@ the other way. Each candidate becomes a `Frames` and runs case A (dual) and case
 the default, calibrated gains (K = 0.28) up to ``--t-max``, ranked by the alignment criterion (``--top N``: only
 the best N); a line per candidate as it goes, then the table with the done-when bands (case A base attitude
 change 4.93° ± 30 % at capture, case A capture 22.5 s ± 10 %, case B capture 15.7 s ± 10 %); ``--json FILE``
-writes the rows, ``--table FILE`` prints such a file's table again.
+writes the rows (after every candidate, so an interrupted search keeps what it ran; ``"complete"`` says
+whether it ended), ``--table FILE`` prints such a file's table again.
 Run: python3 tools/joint_axes_search.py [--top N] [--radius M] [--criterion position|alignment|capture]
      [--origin cm|paf+|paf-|all] [--offsets] [--smin S] [--t-max S] [--workers N] [--json FILE] [--table FILE]
 """
@@ -456,9 +457,19 @@ def capture_search(theta: np.ndarray, radius: float, origins: list[str], top: in
     rows: list[dict[str, Any]] = []
     jobs = [(i + 1, fc) for i, fc in enumerate(run)]
 
+    def save(complete: bool) -> None:
+        """The rows so far to ``json_path`` (after every candidate: an interrupted search keeps what it ran)."""
+        if json_path:
+            with open(json_path, "w") as fh:
+                json.dump({"candidates": len(cands), "run": len(rows), "complete": complete,
+                           "wall_s": time.monotonic() - t0, "t_max_s": t_max_s, "smin_min": smin_min,
+                           "radius_m": radius, "origins": origins, "bands": BANDS,
+                           "rows": sorted(rows, key=lambda r: r["rank"])}, fh, indent=1)
+
     def done(rank: int, fc: FrameCandidate, res: dict[str, Any]) -> None:
         rows.append(capture_row(rank, fc, res, FRAMES))
         print(f"[{len(rows):3d}/{len(jobs)} {time.monotonic() - t0:5.0f} s] {fmt_capture_row(rows[-1])}", flush=True)
+        save(complete=False)
 
     if workers <= 1:
         for rank, fc in jobs:
@@ -472,11 +483,7 @@ def capture_search(theta: np.ndarray, radius: float, origins: list[str], top: in
     wall = time.monotonic() - t0
     print(f"\ncapture search: {len(rows)} candidates run in {wall:.0f} s")
     print_capture_table(rows)
-    if json_path:
-        with open(json_path, "w") as fh:
-            json.dump({"candidates": len(cands), "run": len(rows), "wall_s": wall, "t_max_s": t_max_s,
-                       "smin_min": smin_min, "radius_m": radius, "origins": origins, "bands": BANDS,
-                       "rows": rows}, fh, indent=1)
+    save(complete=True)
     return rows
 
 
