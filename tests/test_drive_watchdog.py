@@ -65,8 +65,8 @@ def test_without_a_watchdog_a_written_torque_is_held_for_good() -> None:
     assert PlantSettings().drive_watchdog_ms == 0.0  # the plant alone: none; a run sets one (RunConfig)
 
 
-@pytest.mark.parametrize("bad", [-1.0, float("nan"), 0.5])
-def test_a_watchdog_below_zero_or_off_the_physics_grid_is_refused(bad: float) -> None:
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), 0.5])
+def test_a_watchdog_below_zero_infinite_or_off_the_physics_grid_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="drive_watchdog_ms"):
         PlantSettings(drive_watchdog_ms=bad)
 

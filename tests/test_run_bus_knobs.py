@@ -217,6 +217,10 @@ def test_measured_response_times_stay_within_the_bus_load_wcrt(bitrate):
     ({"jc_drift_ppm": 9e4, "jc_drift_spread_ppm": 2e4}, "must stay below 100000 ppm"),
     ({"queue_policy": "lifo"}, "queue_policy must be one of priority, fifo"),
     ({"compute_ms": 40.5}, "compute_ms must be a whole number of milliseconds"),
+    ({"camera_latency_ms": float("inf")}, "camera_latency_ms must be a finite number >= 0"),
+    ({"drive_watchdog_ms": float("inf")}, "drive_watchdog_ms must be a finite number >= 0"),
+    ({"k_position": float("inf")}, "k_position must be a finite number > 0"),
+    ({"t_max_s": float("inf")}, "t_max_s must be a finite number > 0"),
 ])
 def test_bad_knobs_are_clear_errors(kwargs, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

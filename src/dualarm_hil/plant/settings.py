@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 
@@ -46,10 +47,10 @@ class PlantSettings:
         step_ns = self.timestep_s * 1e9
         if abs(step_ns - round(step_ns)) > 1e-6:
             raise ValueError(f"PlantSettings.timestep_s must be a whole number of ns, got {self.timestep_s!r}")
-        if not self.drive_watchdog_ms >= 0.0 or abs(self.drive_watchdog_ms * 1e6 / step_ns
-                                                     - round(self.drive_watchdog_ms * 1e6 / step_ns)) > 1e-6:
-            raise ValueError(f"PlantSettings.drive_watchdog_ms must be >= 0 and a whole number of physics steps "
-                             f"({step_ns * 1e-6:g} ms), got {self.drive_watchdog_ms!r}")
+        steps = self.drive_watchdog_ms * 1e6 / step_ns
+        if not (math.isfinite(steps) and steps >= 0.0) or abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f"PlantSettings.drive_watchdog_ms must be finite, >= 0 and a whole number of physics "
+                             f"steps ({step_ns * 1e-6:g} ms), got {self.drive_watchdog_ms!r}")
         if self.integrator not in ("RK4", "Euler", "implicit", "implicitfast"):
             raise ValueError(f"PlantSettings.integrator: unknown MuJoCo integrator {self.integrator!r}")
 

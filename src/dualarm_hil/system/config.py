@@ -127,17 +127,16 @@ class RunConfig:
                 problems.append(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
         if not isinstance(self.frames, Frames) and self.frames not in FRAMES:
             problems.append(f"frames must be one of {', '.join(FRAMES)} or a Frames object; got {self.frames!r}")
-        if not self.t_max_s > 0:
-            problems.append(f"t_max_s must be > 0, got {self.t_max_s!r}")
-        for name in ("k_position", "k_orientation", "cycle_hz", "record_hz", "wheel_torque_limit_nm"):
-            if not getattr(self, name) > 0:
-                problems.append(f"{name} must be > 0, got {getattr(self, name)!r}")
+        # finite too: an infinite latency, gain or t_max would pass a bare comparison and fail deep in the run
+        for name in ("t_max_s", "k_position", "k_orientation", "cycle_hz", "record_hz", "wheel_torque_limit_nm"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                problems.append(f"{name} must be a finite number > 0, got {getattr(self, name)!r}")
         for name in ("compute_ms", "camera_latency_ms", "gnc_latency_ms", "channel_latency_us",
                      "camera_position_noise_m", "camera_angle_noise_deg", "star_sensor_noise_deg",
                      "gyro_noise_rad_s", "telemetry_stream_hz", "startup_ramp_s", "drive_watchdog_ms",
                      "base_feedback_gain"):
-            if not getattr(self, name) >= 0:
-                problems.append(f"{name} must be >= 0, got {getattr(self, name)!r}")
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                problems.append(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
         for name in ("target_velocity", "target_angular_velocity_deg"):
             v = getattr(self, name)
             if len(v) != 3 or not all(np.isfinite(x) for x in v):
