@@ -14,9 +14,11 @@ HELP = "print the robot model at Θ0: total mass, system CM, EE poses and handle
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `model`."""
+    from dualarm_hil.robot.params import DEFAULT_FRAMES, FRAMES
+
     p.add_argument("--case", choices=("dual", "balance"), default="dual",
                    help="dual: Sect. 4.2 mounting (both arms capture); balance: Sect. 4.3 centrosymmetric mounting")
-    p.add_argument("--frames", choices=("2026-12", "2026-12-17"), default="2026-12",
+    p.add_argument("--frames", choices=tuple(FRAMES), default=DEFAULT_FRAMES,
                    help="the joint-axis and frame reconstruction (docs/robot-model.md) [%(default)s]")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
 

@@ -88,6 +88,7 @@ def _jitter(text: str) -> tuple[str | None, float]:
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `run`."""
+    from dualarm_hil.robot.params import FRAMES
     from dualarm_hil.system.config import COUNTER_TOLERANCE_RANGE, MAX_DRIFT_PPM, RunConfig
 
     d = RunConfig()
@@ -108,7 +109,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     g.add_argument("--balance-arm", choices=("half-turn", "mirrored"), default=d.balance_arm,
                    help="case balance: arm-b as the same arm turned by R_y(180°), or its mirror image "
                         "(docs/robot-model.md) [%(default)s]")
-    g.add_argument("--frames", choices=("2026-12", "2026-12-17"), default=d.frames,
+    g.add_argument("--frames", choices=tuple(FRAMES), default=d.frames,
                    help="the joint-axis and frame reconstruction (docs/robot-model.md) [%(default)s]")
     g = p.add_argument_group("planner")
     g.add_argument("--k-position", type=gain, default=d.k_position, metavar="K",
