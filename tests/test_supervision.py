@@ -195,3 +195,218 @@ def test_bad_supervision_settings_are_refused() -> None:
         SupervisionConfig(misses=0)
     with pytest.raises(ValueError, match="babble_factor"):
         SupervisionConfig(babble_factor=float("nan"))
+
+
+# -- the boundary of every rule: just inside and just outside each threshold ------------------------------------
+QUIET = SupervisionConfig(misses=10_000, boot_timeout_ns=10**15)  # only the rule under test can fire
+AT_REST = {"Angle": 0.0, "Rate": 0.0}  # a JC's telemetry (no counter: never frozen)
+
+
+def variant_db(extra: str = "", **cycle_ms: int):
+    """The DBC with heartbeat periods changed (``HB_EEC_A=500``) and ``extra`` DBC lines added."""
+    import cantools
+
+    from dualarm_hil.bus.dbc import dbc_path
+
+    text = dbc_path().read_text()
+    for name, ms in cycle_ms.items():
+        fid = DB.get_message_by_name(name).frame_id
+        text = text.replace(f'BA_ "GenMsgCycleTime" BO_ {fid} 1000;', f'BA_ "GenMsgCycleTime" BO_ {fid} {ms};')
+    if extra:
+        text = text.replace("BU_: PLANNER", "BU_: TOOL PLANNER") + "\n" + extra + "\n"
+    return cantools.database.load_string(text, strict=True)
+
+
+@pytest.mark.parametrize("bad", [dict(misses=0), dict(frozen_repeats=0), dict(babble_slack=-1)])
+def test_counts_below_their_minimum_are_refused(bad: dict) -> None:
+    with pytest.raises(ValueError, match=r"^misses and frozen_repeats must be >= 1, babble_slack >= 0$"):
+        SupervisionConfig(**bad)
+
+
+@pytest.mark.parametrize("name", ["heartbeat_timeout_periods", "babble_factor", "angle_limit_rad",
+                                  "rate_limit_rad_s"])
+@pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf])
+def test_a_factor_or_limit_that_is_not_finite_and_positive_is_refused(name: str, value: float) -> None:
+    with pytest.raises(ValueError, match=rf"^{name} must be finite and > 0, got {value!r}$"):
+        SupervisionConfig(**{name: value})
+
+
+@pytest.mark.parametrize("bad", [dict(boot_timeout_ns=0), dict(stream_frames_per_cycle=-0.5),
+                                 dict(stream_frames_per_cycle=math.nan)])
+def test_a_boot_timeout_of_zero_or_a_negative_stream_is_refused(bad: dict) -> None:
+    with pytest.raises(ValueError, match=r"^boot_timeout_ns must be > 0 and stream_frames_per_cycle >= 0$"):
+        SupervisionConfig(**bad)
+
+
+def test_the_smallest_settings_allowed_are_taken() -> None:
+    cfg = SupervisionConfig(misses=1, frozen_repeats=1, babble_slack=0, boot_timeout_ns=1,
+                            stream_frames_per_cycle=0.0, heartbeat_timeout_periods=1e-9, babble_factor=1e-9,
+                            angle_limit_rad=1e-9, rate_limit_rad_s=1e-9)
+    assert (cfg.misses, cfg.frozen_repeats, cfg.babble_slack, cfg.boot_timeout_ns) == (1, 1, 0, 1)
+
+
+def test_a_detection_as_plain_data_keeps_node_kind_seconds_and_evidence() -> None:
+    from dualarm_hil.planner.supervision import Detection
+
+    d = Detection("JC_A1", "lost", 1_250_000_000, "why")
+    assert d.as_dict() == {"node": "JC_A1", "kind": "lost", "t_s": 1.25, "detail": "why"}
+
+
+def test_a_heartbeat_is_overdue_one_nanosecond_past_one_and_a_half_periods_and_not_at_them() -> None:
+    sup = Supervisor(DB, CYCLE, QUIET)
+    sup.decoded("HB_EEC_A", {}, 1_000_000_000)
+    assert sup.check(2_500_000_000) == []  # exactly 1.5 periods since: not yet
+    found = sup.check(2_500_000_001)
+    assert [(d.node, d.kind, d.detail) for d in found if d.node == "EEC_A"] == [
+        ("EEC_A", "lost", "heartbeat overdue (1.50 s since the last, limit 1.5 s)")]
+
+
+def test_a_heartbeat_timeout_follows_the_period_the_dbc_gives() -> None:
+    sup = Supervisor(variant_db(HB_EEC_A=500), CYCLE, QUIET)
+    sup.decoded("HB_EEC_A", {}, 1_000_000_000)
+    assert sup.check(1_750_000_000) == []  # 1.5 × 500 ms
+    assert [d.detail for d in sup.check(1_750_000_001) if d.node == "EEC_A"] == [
+        "heartbeat overdue (0.75 s since the last, limit 0.75 s)"]
+
+
+def test_a_node_never_heard_is_lost_exactly_at_the_boot_timeout() -> None:
+    sup = Supervisor(DB, CYCLE, SupervisionConfig(boot_timeout_ns=2_000_000_000))
+    assert sup.check(1_999_999_999) == []
+    found = sup.check(2_000_000_000)
+    assert ("GNC", "lost", "no GNC_ATT by 2 s") in {(d.node, d.kind, d.detail) for d in found}
+    assert {d.node for d in found} == {*sup.nodes, "PLANNER"}
+
+
+def test_a_heartbeat_never_heard_is_lost_at_its_own_timeout_when_that_is_later_than_the_boot_timeout() -> None:
+    sup = Supervisor(DB, CYCLE, SupervisionConfig(misses=10_000, boot_timeout_ns=1_000_000_000))
+    for name in CYCLIC:  # every cyclic frame on time: only the missing heartbeats count
+        sup.decoded(name, AT_REST, 1)
+    assert [d for d in sup.check(1_499_999_999) if "heartbeat" in d.detail] == []
+    assert {d.detail for d in sup.check(1_500_000_000) if d.node != "PLANNER"} == {"no heartbeat by 1.5 s"}
+
+
+def test_a_node_never_heard_does_not_stop_the_watch_on_the_others() -> None:
+    first = CYCLIC[next(iter(CYCLIC))].senders[0]  # the node of the first watched frame: never heard
+    last = next(n for n in reversed(list(CYCLIC)) if CYCLIC[n].senders[0] != first)
+    bus = Bus(SupervisionConfig(boot_timeout_ns=10**15))
+    bus.cycle(0, skip=(first,))
+    bus.cycle(1, skip=(first, last))
+    found = bus.cycle(2, skip=(first, last))
+    assert [(d.node, d.kind) for d in found] == [(CYCLIC[last].senders[0], "lost")]
+
+
+def test_a_frame_at_the_release_instant_belongs_to_the_window_that_closes_then() -> None:
+    sup = Supervisor(DB, CYCLE, SupervisionConfig(misses=1, boot_timeout_ns=10**15))
+    for name in CYCLIC:
+        sup.decoded(name, AT_REST, 1)  # just after the first window opened at 0
+    for name in HEARTBEATS:
+        sup.decoded(name, {}, 1)
+    assert sup.check(RELEASE) == []
+    sup.decoded("JC_TLM_A1", AT_REST, RELEASE + CYCLE)  # at the next release itself
+    found = sup.check(RELEASE + CYCLE)
+    assert "JC_A1" not in {d.node for d in found}  # in the closing window: not missed
+    found = sup.check(RELEASE + 2 * CYCLE)
+    assert [d.detail for d in found if d.node == "JC_A1"] == [
+        f"JC_TLM_A1 missing for 1 cycles (last at {(RELEASE + CYCLE) / 1e9:.3f} s)"]
+
+
+def test_a_silent_node_is_named_with_the_frame_and_the_cycles_it_missed() -> None:
+    bus = Bus()
+    for k in range(3):
+        bus.cycle(k)
+    bus.cycle(3, skip=("JC_TLM_A3",))
+    found = bus.cycle(4, skip=("JC_TLM_A3",))
+    assert [d.detail for d in found] == ["JC_TLM_A3 missing for 2 cycles (last at 0.502 s)"]
+
+
+@pytest.mark.parametrize("k", [0, 5])
+def test_exactly_the_frame_budget_in_any_window_is_no_babble_and_one_more_is(k: int) -> None:
+    bus = Bus()
+    for i in range(k):
+        bus.cycle(i)
+    budget = bus.sup.nodes["CAM_A"].budget
+    own = 2 + (1 if k % 4 == 0 else 0)  # its two frames, and its heartbeat every fourth cycle
+    assert bus.cycle(k, extra={"CAM_A_POS": budget - own}) == []
+    found = bus.cycle(k + 1, extra={"CAM_A_POS": budget - own + 1 + (1 if k % 4 == 0 else 0)
+                                    - (1 if (k + 1) % 4 == 0 else 0)})
+    assert [(d.node, d.kind, d.detail) for d in found] == [
+        ("CAM_A", "babbling", f"{budget + 1} frames in one cycle, budget {budget}")]
+
+
+def test_a_frozen_counter_is_named_with_the_frame_signal_value_and_frames() -> None:
+    bus = Bus()
+    for k in range(5):
+        bus.cycle(k)
+    bus.cycle(5, counter={"JC_TLM_B5": 4})
+    assert [d.detail for d in bus.cycle(6, counter={"JC_TLM_B5": 4})] == ["JC_TLM_B5.Alive stuck at 4 for 3 frames"]
+
+
+def test_an_angle_exactly_at_limit_less_margin_is_out_of_limits_and_one_ulp_inside_is_not() -> None:
+    cfg = SupervisionConfig()
+    edge = cfg.angle_limit_rad - cfg.angle_margin_rad
+    for angle, faulty in ((edge, True), (-edge, True), (math.nextafter(edge, 0.0), False)):
+        bus = Bus()
+        bus.cycle(0)
+        found = bus.cycle(1, angle={"A4": angle})
+        assert [d.detail for d in found] == ([f"angle {angle:.4f} rad at its limit ±6.2832"] if faulty else [])
+
+
+def test_a_rate_one_ulp_past_its_limit_is_out_of_limits_with_the_rate_named() -> None:
+    bus = Bus()
+    bus.cycle(0)
+    assert bus.cycle(1, rate={"B1": 0.5}) == []
+    found = bus.cycle(2, rate={"B1": math.nextafter(0.5, 1.0)})
+    assert [(d.node, d.detail) for d in found] == [("JC_B1", "rate 0.5000 rad/s beyond ±0.5")]
+
+
+def test_every_node_lost_names_the_planner_with_its_evidence() -> None:
+    bus = Bus()
+    bus.cycle(0)
+    every = tuple(bus.sup.nodes)
+    bus.cycle(1, skip=every)
+    found = bus.cycle(2, skip=every)
+    assert found[-1].detail == (f"all {len(every)} nodes lost at once: the planner's own transmissions (or the "
+                                "bus) failed")
+
+
+def test_the_detections_of_every_release_are_kept_for_the_report() -> None:
+    bus = Bus()
+    bus.cycle(0)
+    bus.cycle(1, skip=("JC_A1",))
+    bus.cycle(2, skip=("JC_A1",))  # JC_A1 lost here
+    bus.cycle(3, skip=("JC_A1",), counter={"CAM_B_ATT": 2})
+    bus.cycle(4, skip=("JC_A1",), counter={"CAM_B_ATT": 2})  # CAM_B frozen here
+    assert [(d.node, d.kind) for d in bus.sup.detections] == [("JC_A1", "lost"), ("CAM_B", "frozen")]
+    assert bus.sup.faulty == {"JC_A1", "CAM_B"}
+
+
+def test_a_message_with_no_sender_is_watched_by_no_one() -> None:
+    db = variant_db('BO_ 2000 ORPHAN: 8 Vector__XXX\n BA_ "FrameClass" BO_ 2000 4;')
+    assert db.get_message_by_name("ORPHAN").senders == []
+    sup = Supervisor(db, CYCLE)
+    assert set(sup.nodes) == set(Supervisor(DB, CYCLE).nodes)
+
+
+def test_a_node_with_only_other_frames_gets_a_budget_of_one_frame_a_cycle() -> None:
+    db = variant_db('BO_ 2000 TOOL_DIAG: 8 TOOL\nBA_ "FrameClass" BO_ 2000 6;')
+    assert Supervisor(db, CYCLE).nodes["TOOL"].budget == math.ceil(4.0 * 1) + 4
+
+
+def test_a_node_with_only_a_heartbeat_gets_a_budget_of_its_heartbeats() -> None:
+    db = variant_db('BO_ 2000 HB_TOOL: 1 TOOL\nBA_ "FrameClass" BO_ 2000 5;\nBA_ "GenMsgCycleTime" BO_ 2000 100;')
+    sup = Supervisor(db, CYCLE)
+    assert sup.nodes["TOOL"].budget == math.ceil(4.0 * math.ceil(250 / 100)) + 4
+    assert sup.nodes["TOOL"].heartbeat_period_ns == 100 * MS
+
+
+def test_a_jcs_frame_budget_is_four_times_its_telemetry_and_heartbeat_plus_slack() -> None:
+    quiet, streaming = Supervisor(DB, CYCLE), Supervisor(DB, CYCLE, SupervisionConfig(stream_frames_per_cycle=50))
+    assert quiet.nodes["JC_A1"].budget == math.ceil(4.0 * (1 + 1)) + 4  # JC_TLM and HB each cycle at most
+    assert streaming.nodes["JC_A1"].budget == math.ceil(4.0 * (1 + 50 + 1)) + 4
+
+
+@pytest.mark.parametrize(("attribute_line", "period_ms"), [
+    ("", 1000), ('BA_ "GenMsgCycleTime" BO_ 2000 0;', 1000), ('BA_ "GenMsgCycleTime" BO_ 2000 1;', 1)])
+def test_a_heartbeat_without_a_usable_dbc_period_is_timed_on_one_second(attribute_line: str, period_ms: int) -> None:
+    db = variant_db(f'BO_ 2000 HB_TOOL: 1 TOOL\nBA_ "FrameClass" BO_ 2000 5;\n{attribute_line}')
+    assert Supervisor(db, CYCLE).nodes["TOOL"].heartbeat_period_ns == period_ms * MS

@@ -140,7 +140,8 @@ class Supervisor:
             frames = self.config.babble_factor * expected.get(node, 1.0)
             watch.budget = int(math.ceil(frames)) + self.config.babble_slack
         self._window_start_ns = 0
-        self._pending: list[Detection] = []
+        #: (node, kind, evidence) found since the last check; the check stamps them with its release
+        self._pending: list[tuple[str, DetectionKind, str]] = []
         self.detections: list[Detection] = []
 
     # -- what arrived -------------------------------------------------------------------------------------------
@@ -161,29 +162,29 @@ class Supervisor:
                     watched.repeats = watched.repeats + 1 if value == watched.counter else 0
                     watched.counter = value
                     if watched.repeats >= self.config.frozen_repeats:
-                        self._flag(watched.node, "frozen", t_rx_ns,
+                        self._flag(watched.node, "frozen",
                                    f"{name}.{signal} stuck at {value} for {watched.repeats + 1} frames")
                     break
             if name.startswith("JC_TLM_"):
-                self._limits(watched.node, values, t_rx_ns)
+                self._limits(watched.node, values)
             return
         node = self._heartbeat_of.get(name)
         if node is not None:
             self.nodes[node].heartbeat_ns = t_rx_ns
 
-    def _limits(self, node: str, values: Mapping[str, float | int], t_ns: int) -> None:
+    def _limits(self, node: str, values: Mapping[str, float | int]) -> None:
         cfg = self.config
         angle, rate = float(values["Angle"]), float(values["Rate"])
         if abs(angle) >= cfg.angle_limit_rad - cfg.angle_margin_rad:
-            self._flag(node, "out_of_limits", t_ns, f"angle {angle:.4f} rad at its limit ±{cfg.angle_limit_rad:.4f}")
+            self._flag(node, "out_of_limits", f"angle {angle:.4f} rad at its limit ±{cfg.angle_limit_rad:.4f}")
         elif abs(rate) > cfg.rate_limit_rad_s:
-            self._flag(node, "out_of_limits", t_ns, f"rate {rate:.4f} rad/s beyond ±{cfg.rate_limit_rad_s:g}")
+            self._flag(node, "out_of_limits", f"rate {rate:.4f} rad/s beyond ±{cfg.rate_limit_rad_s:g}")
 
-    def _flag(self, node: str, kind: DetectionKind, t_ns: int, detail: str) -> None:
+    def _flag(self, node: str, kind: DetectionKind, detail: str) -> None:
         watch = self.nodes[node]
         if kind not in watch.flagged:
             watch.flagged.add(kind)
-            self._pending.append(Detection(node, kind, t_ns, detail))
+            self._pending.append((node, kind, detail))
 
     # -- the release --------------------------------------------------------------------------------------------
     def check(self, t_ns: int) -> list[Detection]:
@@ -197,33 +198,33 @@ class Supervisor:
         for name, w in self._watched.items():
             if w.last_rx_ns is None:
                 if t_ns >= cfg.boot_timeout_ns:
-                    self._flag(w.node, "lost", t_ns, f"no {name} by {cfg.boot_timeout_ns / 1e9:g} s")
+                    self._flag(w.node, "lost", f"no {name} by {cfg.boot_timeout_ns / 1e9:g} s")
                 continue
             w.missed = w.missed + 1 if w.last_rx_ns <= start else 0
             if w.missed >= cfg.misses:
-                self._flag(w.node, "lost", t_ns, f"{name} missing for {w.missed} cycles "
+                self._flag(w.node, "lost", f"{name} missing for {w.missed} cycles "
                            f"(last at {w.last_rx_ns / 1e9:.3f} s)")
         for node, watch in self.nodes.items():
             if watch.frames_in_window > watch.budget:
-                self._flag(node, "babbling", t_ns, f"{watch.frames_in_window} frames in one cycle, budget "
+                self._flag(node, "babbling", f"{watch.frames_in_window} frames in one cycle, budget "
                            f"{watch.budget}")
             watch.frames_in_window = 0
             limit = int(cfg.heartbeat_timeout_periods * watch.heartbeat_period_ns)
             if watch.heartbeat_ns is None:
                 if t_ns >= max(cfg.boot_timeout_ns, limit):
-                    self._flag(node, "lost", t_ns, f"no heartbeat by {max(cfg.boot_timeout_ns, limit) / 1e9:g} s")
+                    self._flag(node, "lost", f"no heartbeat by {max(cfg.boot_timeout_ns, limit) / 1e9:g} s")
             elif t_ns - watch.heartbeat_ns > limit:
-                self._flag(node, "lost", t_ns, f"heartbeat overdue ({(t_ns - watch.heartbeat_ns) / 1e9:.2f} s "
+                self._flag(node, "lost", f"heartbeat overdue ({(t_ns - watch.heartbeat_ns) / 1e9:.2f} s "
                            f"since the last, limit {limit / 1e9:g} s)")
-        lost_now = {d.node for d in self._pending if d.kind == "lost"}
+        lost_now = {node for node, kind, _ in self._pending if kind == "lost"}
         if lost_now and lost_now == set(self.nodes) and self.planner not in self.faulty:
             # every node lost in the same window: it is the planner's own frames (SYNC first) that stopped
             # reaching them, or the bus itself
-            self._pending.append(Detection(self.planner, "lost", t_ns, f"all {len(lost_now)} nodes lost at once: "
-                                           "the planner's own transmissions (or the bus) failed"))
+            self._pending.append((self.planner, "lost", f"all {len(lost_now)} nodes lost at once: the planner's "
+                                  "own transmissions (or the bus) failed"))
         self._window_start_ns = t_ns
         # stamped with the release: that is when the planner acts on them (the evidence's own time is in detail)
-        found = [Detection(d.node, d.kind, t_ns, d.detail) for d in self._pending]
+        found = [Detection(node, kind, t_ns, detail) for node, kind, detail in self._pending]
         self._pending = []
         self.detections += found
         return found
