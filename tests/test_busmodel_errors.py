@@ -189,3 +189,111 @@ def test_a_node_that_keeps_failing_goes_bus_off_again_after_each_recovery() -> N
     report = bus.error_reports()["a"]
     assert report.bus_off_count == 3 and len(report.recovered_ns) == 3 and bus.error_frames == 96
     assert all(r < b for r, b in zip(report.recovered_ns, report.bus_off_ns[1:], strict=False))
+
+
+# --- the rules one by one, at their edges (FaultConfinement alone) -----------------------------------------------
+
+def errors(fc: FaultConfinement, node: str, n: int, t_ns: int = 0) -> None:
+    for _ in range(n):
+        fc.transmit_error(node, t_ns)
+
+
+def test_a_node_never_seen_is_error_active_with_both_counters_at_zero() -> None:
+    fc = FaultConfinement()
+    assert (fc.tec("x"), fc.rec("x"), fc.state("x"), fc.touched) == (0, 0, ErrorState.ACTIVE, False)
+    report = fc.report("x", 10)
+    assert (report.node, report.state, report.tec, report.rec, report.error_passive_ns) == ("x", ErrorState.ACTIVE,
+                                                                                          0, 0, 0)
+    assert not report.eventful
+
+
+def test_tec_255_is_error_passive_and_256_is_bus_off() -> None:
+    fc = FaultConfinement()
+    errors(fc, "a", 31)  # 248
+    fc.transmit_ok("a", 1)  # 247
+    assert fc.transmit_error("a", 2) is False  # 255: the highest error-passive count
+    assert (fc.tec("a"), fc.state("a")) == (255, ErrorState.PASSIVE)
+    assert fc.transmit_error("a", 3) is True  # 263
+    fc2 = FaultConfinement()
+    errors(fc2, "b", 31)  # 248
+    assert fc2.transmit_error("b", 5) is True  # 256
+    assert (fc2.tec("b"), fc2.state("b"), fc2.report("b", 6).bus_off_ns) == (256, ErrorState.BUS_OFF, (5,))
+
+
+def test_a_bus_off_node_stays_bus_off_until_it_recovers_whatever_its_counters_do() -> None:
+    fc = FaultConfinement()
+    errors(fc, "a", 32, t_ns=7)
+    fc.transmit_ok("a", 8)  # the counter moves, the state does not
+    fc.receive_error(["a"], 9)
+    fc.receive_ok("b", 10)  # a bus-off node receives nothing: its REC stays
+    assert (fc.state("a"), fc.tec("a"), fc.rec("a")) == (ErrorState.BUS_OFF, 255, 1)
+    fc.recover("a", 11)
+    assert (fc.state("a"), fc.tec("a"), fc.rec("a")) == (ErrorState.ACTIVE, 0, 0)
+    fc.receive_ok("b", 12)
+    assert fc.rec("a") == 0  # recovered to 0, never counted below it
+    report = fc.report("a", 13)
+    assert (report.bus_off_ns, report.recovered_ns, report.tec_max, report.tx_errors) == ((7,), (11,), 256, 32)
+
+
+def test_rec_falls_by_one_per_reception_and_never_below_zero() -> None:
+    fc = FaultConfinement()
+    fc.receive_error(["b", "c"], 1)
+    fc.receive_error(["b"], 2)
+    assert (fc.rec("b"), fc.rec("c"), fc.touched) == (2, 1, True)
+    for t in range(3, 8):
+        fc.receive_ok("a", t)
+    assert (fc.rec("b"), fc.rec("c")) == (0, 0)
+    report = fc.report("b", 8)
+    assert (report.rec_max, report.rx_errors, report.eventful) == (2, 2, True)
+
+
+def test_the_sender_of_a_frame_does_not_count_its_own_reception() -> None:
+    fc = FaultConfinement()
+    fc.receive_error(["a", "b"], 1)
+    fc.receive_ok("a", 2)
+    assert (fc.rec("a"), fc.rec("b")) == (1, 0)
+    fc.receive_ok("b", 3)
+    assert (fc.rec("a"), fc.rec("b")) == (0, 0)
+
+
+def test_rec_at_127_falls_by_one_and_above_127_falls_to_119() -> None:
+    fc = FaultConfinement()
+    for t in range(127):
+        fc.receive_error(["b"], t)
+    fc.receive_ok("a", 200)
+    assert fc.rec("b") == 126
+    for t in range(2):
+        fc.receive_error(["b"], 300 + t)
+    assert (fc.rec("b"), fc.state("b")) == (128, ErrorState.PASSIVE)
+    fc.receive_ok("a", 400)
+    assert (fc.rec("b"), fc.state("b")) == (119, ErrorState.ACTIVE)
+
+
+def test_tec_does_not_fall_below_zero() -> None:
+    fc = FaultConfinement()
+    fc.transmit_ok("a", 1)
+    errors(fc, "b", 1)
+    for t in range(10):
+        fc.transmit_ok("b", t)
+    assert (fc.tec("a"), fc.tec("b")) == (0, 0)
+
+
+def test_the_time_spent_error_passive_counts_every_episode_and_the_open_one_up_to_now() -> None:
+    fc = FaultConfinement()
+    errors(fc, "a", 16, t_ns=0)  # TEC 128 at t = 0: passive from the very start of the run
+    assert fc.report("a", 100).error_passive_ns == 100  # open since 0
+    fc.transmit_ok("a", 250)  # 127: active again
+    assert fc.report("a", 1_000).error_passive_ns == 250
+    fc.transmit_error("a", 2_000)  # 135: passive again
+    report = fc.report("a", 2_600)
+    assert (report.error_passive_ns, report.error_passive_entries) == (250 + 600, 2)
+    errors(fc, "a", 16, t_ns=3_000)  # bus-off: the passive episode ends there
+    assert fc.report("a", 9_000).error_passive_ns == 250 + 1_000
+
+
+def test_a_frame_dropped_while_bus_off_is_counted_and_makes_the_report_eventful() -> None:
+    fc = FaultConfinement()
+    fc.dropped("a")
+    fc.dropped("a")
+    report = fc.report("a", 1)
+    assert report.frames_dropped == 2 and report.eventful and report.tec_max == 0

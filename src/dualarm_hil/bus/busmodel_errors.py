@@ -82,7 +82,7 @@ class _Node:
     rx_errors: int = 0
     passive_entries: int = 0
     passive_ns: int = 0
-    passive_since: int = -1
+    passive_since: int | None = None  # when the open error-passive episode began
     bus_off_ns: list[int] = field(default_factory=list)
     recovered_ns: list[int] = field(default_factory=list)
     dropped: int = 0
@@ -127,7 +127,7 @@ class FaultConfinement:
     def report(self, node: str, now_ns: int) -> NodeErrorReport:
         """The node's history up to ``now_ns``."""
         n = self._nodes.get(node) or _Node()
-        open_ns = now_ns - n.passive_since if n.passive_since >= 0 else 0
+        open_ns = now_ns - n.passive_since if n.passive_since is not None else 0
         return NodeErrorReport(node, n.state, n.tec, n.rec, n.tec_max, n.rec_max, n.tx_errors, n.rx_errors,
                                n.passive_entries, n.passive_ns + open_ns, tuple(n.bus_off_ns),
                                tuple(n.recovered_ns), n.dropped)
@@ -200,9 +200,9 @@ class FaultConfinement:
             new = ErrorState.ACTIVE
         if new is n.state:
             return
-        if n.state is ErrorState.PASSIVE:
+        if n.passive_since is not None:
             n.passive_ns += t_ns - n.passive_since
-            n.passive_since = -1
+            n.passive_since = None
         if new is ErrorState.PASSIVE:
             n.passive_entries += 1
             n.passive_since = t_ns
