@@ -69,9 +69,10 @@ def watchdog_holds(nodes: dict[str, dict[str, Any]]) -> list[tuple[str, float, f
             continue
         start = None
         for t, _old, new, cause in rep.get("transitions", []):
-            if start is None and new == "SAFE_HOLD" and cause == "watchdog":
-                start = t / 1e9
-            elif start is not None and new != "SAFE_HOLD":
+            if start is None:
+                if new == "SAFE_HOLD" and cause == "watchdog":
+                    start = t / 1e9
+            else:  # a JC records only changes of state: the next transition leaves SAFE_HOLD
                 holds.append((name, start, t / 1e9))
                 start = None
         if start is not None:
@@ -104,8 +105,8 @@ def safety(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, t_react_s: 
     planner = _planner_reactions(nodes)
     if planner:
         stopped = sup.get("stopped_s") is not None or not held
-        windows += [(j, min(planner) + REACTION_S, None) for j in _JOINTS
-                    if f"JC_{j.upper()}" not in not_live and (stopped or j[0] in held)]
+        windows = [(j, min(planner) + REACTION_S, None) for j in _JOINTS
+                   if f"JC_{j.upper()}" not in not_live and (stopped or j[0] in held)]
     windows += [(jc[3:].lower(), t0 + REACTION_S, t1) for jc, t0, t1 in watchdog_holds(nodes) if jc not in not_live]
     rate_after = None
     checked: set[str] = set()
@@ -156,7 +157,7 @@ def fault_sections(cfg: Any, nodes: dict[str, dict[str, Any]], table: Array, *, 
     detected_injected = any(e["detected_t_s"] is not None for e in injected)
     return {
         "faults": {"injected": injected, "detected": found, "reaction": cfg.fault_reaction,
-                   "supervised": bool(sup.get("enabled", False)), "responses": sup.get("responses", []),
+                   "supervised": bool(sup.get("enabled")), "responses": sup.get("responses", []),
                    "held_arms": sup.get("held_arms", []), "stopped_s": sup.get("stopped_s"),
                    "drive_watchdog_trips": nodes.get("plant", {}).get("drive_trips", [])},
         "safety": safe,
