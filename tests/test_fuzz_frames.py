@@ -39,6 +39,7 @@ from firmware_sim import JointController, SingleJointRig, State
 MS = 1_000_000
 JC_TICK = 5 * MS
 CYCLE = 250 * MS
+S = 1_000_000_000
 CODEC = Codec()  # a listener: every message, no node
 SPECS = CODEC.specs
 NODES = frozenset(n.name for n in CODEC.db.nodes)
@@ -501,6 +502,8 @@ class PlannerFuzzer:
         self.outputs: list[can.Message] = []
         self.pending: dict[int, list[can.Message]] = {}
         self.t_ns = 0
+        #: every frame handed to the planner, with the tick it was handed over at
+        self.delivered: list[tuple[int, can.Message]] = []
 
     def values(self, spec: MessageSpec, plausible: bool) -> dict[str, float | int]:
         """Values for every user signal: near the start pose (plausible) or uniform in the DBC range."""
@@ -615,6 +618,13 @@ class PlannerFuzzer:
         for _ in range(int(self.rng.integers(0, 30))):
             at = cycle_start + MS * int(self.rng.integers(0, self.config.cycle_ns // MS))
             self.pending.setdefault(at, []).append(self.garbage(at / 1e9))
+        if self.rng.random() < 0.02:  # now and then a node babbles: a burst of one of its frames
+            spec = CYCLIC[int(self.rng.integers(len(CYCLIC)))]
+            for _ in range(int(self.rng.integers(5, 60))):
+                at = cycle_start + MS * int(self.rng.integers(0, self.config.cycle_ns // MS))
+                msg = self.senders[spec.name].encode(spec.name, self.values(spec, plausible), timestamp=at / 1e9)
+                self.valid += 1
+                self.pending.setdefault(at, []).append(msg)
 
     def run(self, frames: int) -> None:
         cycle_ns = self.config.cycle_ns
@@ -628,6 +638,7 @@ class PlannerFuzzer:
                 self.schedule(t)
             rx = self.pending.pop(t, [])
             self.tally.sent += len(rx)
+            self.delivered += [(t, m) for m in rx]
             self.outputs += step(t, rx)
             self.t_ns = t + node.period_ns
 
@@ -670,16 +681,99 @@ def check_planner(fuzz: PlannerFuzzer) -> None:
     assert fuzz.seconds < 180  # type: ignore[attr-defined]
 
 
+def expected_detections(fuzz: PlannerFuzzer, until_ns: int) -> set[tuple[str, str, int]]:
+    """(node, kind, release) for the first release at which each rule of docs/faults.md holds on the frames the
+    fuzzer handed over, read from the frames alone (not from the Supervisor's counters): a watched frame whose
+    latest timestamp lies before the start of two windows in a row (or none by 2 s), a heartbeat older than 1.5 s
+    (or none by 2 s), a counter repeated twice, a frame count over 4 × the node's frames + 4, a JC's reported
+    angle at 2π less 1 mrad or rate over 0.5 rad/s; the planner when every node turns lost at once."""
+    cycle, compute = fuzz.config.cycle_ns, fuzz.config.compute_ns
+    listener, sender = Codec(node="PLANNER"), {}
+    for spec in PLANNER_INPUTS:
+        sender[spec.frame_id] = next(iter(spec.senders))
+    watched = {s.name: next(iter(s.senders)) for s in CYCLIC}
+    beats = {s.name: next(iter(s.senders)) for s in HEARTBEATS}
+    nodes = set(watched.values())
+    budget = {n: 4 * (sum(1 for v in watched.values() if v == n) + 1) + 4 for n in nodes}
+    found: dict[tuple[str, str], int] = {}
+    last_rx: dict[str, int] = {}
+    beat: dict[str, int] = {}
+    counter: dict[str, list[int]] = {}
+    missed_before: set[str] = set()
+    frames = iter(fuzz.delivered)
+    pending = next(frames, None)
+    release, prev = compute, 0
+    while release <= until_ns:
+        seen: Counter[str] = Counter()
+        flags: set[tuple[str, str]] = set()
+        while pending is not None and pending[0] <= release:
+            _t, msg = pending
+            pending = next(frames, None)
+            if msg.arbitration_id in sender:
+                seen[sender[msg.arbitration_id]] += 1
+            if not listener.accepts(msg.arbitration_id):
+                continue
+            res = listener.decode(msg)
+            if not isinstance(res, Decoded):
+                continue
+            t_rx, v = int(round(msg.timestamp * 1e9)), res.values
+            if res.name in beats:
+                beat[beats[res.name]] = t_rx
+            if res.name not in watched:
+                continue
+            node = watched[res.name]
+            last_rx[res.name] = t_rx
+            signal = next((c for c in COUNTERS if c in v), None)
+            if signal is not None:
+                history = counter.setdefault(res.name, [])
+                history.append(int(v[signal]))
+                if len(history) >= 3 and history[-1] == history[-2] == history[-3]:
+                    flags.add((node, "frozen"))
+            if res.name.startswith("JC_TLM_") and (abs(v["Angle"]) >= 2 * math.pi - 1e-3 or abs(v["Rate"]) > 0.5):
+                flags.add((node, "out_of_limits"))
+        missed_now = {name for name, t in last_rx.items() if t <= prev}
+        for name, node in watched.items():
+            if (name not in last_rx and release >= 2 * S) or (name in missed_now and name in missed_before):
+                flags.add((node, "lost"))
+        missed_before = missed_now
+        for node in nodes:
+            if seen[node] > budget[node]:
+                flags.add((node, "babbling"))
+            if (node not in beat and release >= 2 * S) or (node in beat and release - beat[node] > 1.5 * S):
+                flags.add((node, "lost"))
+        new = {f for f in flags if f not in found}
+        if {n for n, k in new if k == "lost"} == nodes and ("PLANNER", "lost") not in found:
+            new.add(("PLANNER", "lost"))
+        for f in new:
+            found[f] = release
+        prev, release = release, release + cycle
+    return {(n, k, t) for (n, k), t in found.items()}
+
+
 def test_a_supervised_planner_fed_100_000_fuzzed_frames_raises_nothing_and_stops_on_what_it_detects() -> None:
     """With supervision on (the product's default), garbage telemetry is detected (out of limits, frozen
     counters, lost frames, babbling) and the planner stops: ESTOP, then SYNC and ESTOP every cycle. The frame
-    path keeps being fuzzed all the while."""
+    path keeps being fuzzed all the while. Each detection is the one the frames call for, at the release they
+    call for it (`expected_detections`), and none is missing up to the stop."""
     fuzz = run_planner(7, PlannerConfig(case="dual"))
     check_planner(fuzz)
     node = fuzz.node
     assert node.stop_cause is not None and node.supervisor.detections
+    made = {(d.node, d.kind, d.t_ns) for d in node.supervisor.detections}
+    assert made == expected_detections(fuzz, node.stopped_ns)
     names = Counter(CODEC.name_of(m.arbitration_id) for m in fuzz.outputs)
     assert names["ESTOP"] > 0
+
+
+def test_a_reporting_planner_fed_100_000_fuzzed_frames_makes_exactly_the_detections_the_frames_call_for() -> None:
+    """With ``report`` the planner never stops, so its supervision judges the whole fuzz: every detection of every
+    kind is the one `expected_detections` reads off the frames, at the same release, and none is missing."""
+    fuzz = run_planner(7, PlannerConfig(case="dual", fault_reaction="report"))
+    check_planner(fuzz)
+    made = {(d.node, d.kind, d.t_ns) for d in fuzz.node.supervisor.detections}
+    assert {k for _n, k, _t in made} == set(get_args(DetectionKind))  # each kind met, so each rule was judged
+    assert made == expected_detections(fuzz, fuzz.t_ns)
+    assert not any(CODEC.name_of(m.arbitration_id) == "ESTOP" for m in fuzz.outputs)  # it only reports
 
 
 @pytest.mark.parametrize("case", ["dual", "balance"])
@@ -703,9 +797,10 @@ MESSAGES = sorted(SPECS)
 
 
 @st.composite
-def message_values(draw: st.DrawFn) -> tuple[str, dict[str, float | int]]:
-    """A DBC message and values for its user signals, each inside its range (integers for unscaled signals)."""
-    name = draw(st.sampled_from(MESSAGES))
+def message_values(draw: st.DrawFn, names: list[str] = MESSAGES) -> tuple[str, dict[str, float | int]]:
+    """A DBC message of ``names`` and values for its user signals, each inside its range (integers for unscaled
+    signals)."""
+    name = draw(st.sampled_from(names))
     spec = SPECS[name]
     values: dict[str, float | int] = {}
     for sig, lo, hi, _unit in spec.ranges:
@@ -793,29 +888,27 @@ def test_decode_of_any_frame_returns_decoded_or_a_counted_rejection(
                 assert lo - tol <= res.values[name] <= hi + tol
 
 
+E2E_MESSAGES = [m for m in MESSAGES if SPECS[m].e2e is not None]
+
+
 @settings(max_examples=200, deadline=None)
-@given(st.sampled_from([m for m in MESSAGES if SPECS[m].e2e is not None]), st.binary(min_size=8, max_size=8),
-       st.lists(st.integers(0, 15), min_size=1, max_size=20))
+@given(message_values(E2E_MESSAGES), st.lists(st.integers(0, 15), min_size=1, max_size=20))
 def test_a_receiver_takes_an_e2e_frame_only_with_a_correct_crc_and_the_next_counter(
-        name: str, payload: bytes, counters: list[int]) -> None:
-    """Random payloads sealed with a correct CRC and any counter sequence: each is taken iff in range and its
-    counter advances by exactly 1 (tolerance 1) from the last one the receiver recorded, else rejected by reason."""
-    spec = SPECS[name]
-    codec = Codec()
+        mv: tuple[str, dict[str, float | int]], counters: list[int]) -> None:
+    """Frames of in-range values sealed with a correct CRC and any counter sequence: each is taken iff its
+    counter advances by exactly 1 (tolerance 1) from the last one the receiver took, else rejected as repeated or
+    skipped; every frame drawn is judged (none is out of range)."""
+    name, values = mv
+    sender, receiver = Codec(check_counters=False), Codec()
     last: int | None = None
     for counter in counters:
-        raw_payload = bytearray((payload + bytes(8))[:spec.length])
-        crc_sig = spec.message.get_signal_by_name(COUNTER_SIGNAL)
-        raw_payload[crc_sig.start // 8] = (raw_payload[crc_sig.start // 8] & ~(0xF << (crc_sig.start % 8))
-                                           | (counter << (crc_sig.start % 8))) & 0xFF
-        res = codec.decode(frame(spec.frame_id, seal(spec, raw_payload)))
-        if isinstance(res, Rejected) and res.reason in (Reason.OUT_OF_RANGE, Reason.UNDECODABLE):
-            continue
+        res = receiver.decode(sender.encode(name, values, counter=counter))
         delta = None if last is None else (counter - last) % 16
         if delta is None or delta == 1:
             assert isinstance(res, Decoded) and res.counter == counter, res
+            last = counter
         else:
             assert isinstance(res, Rejected)
             assert res.reason == (Reason.REPEATED_COUNTER if delta == 0 else Reason.SKIPPED_COUNTER)
-        if delta != 0:
-            last = counter
+            if delta != 0:
+                last = counter  # a skip resynchronises on the frame it rejected
