@@ -44,7 +44,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "jc": ("firmware_sim/jc.py",
            ("tests/test_firmware_jc.py", "tests/test_firmware_parts.py")),
     "arguments": ("src/dualarm_hil/cli/arguments.py",
-                  ("tests/test_cli_bad_input.py",)),
+                  ("tests/test_cli_arguments.py", "tests/test_cli_bad_input.py")),
 }
 #: What the copy of the work tree needs besides the sources and tests mutmut copies itself.
 ALSO_COPY = ["dbc", "tools", "docs", "README.md", "benchmarks", ".ci", ".github"]

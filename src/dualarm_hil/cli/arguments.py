@@ -38,7 +38,9 @@ def fmt(x: float) -> str:
 
 
 def _interval(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
-    """``(0, 1000]``, ``[0, 1]``, ``>= 0``, ``> 0``."""
+    """``(0, 1000]``, ``[0, 1]``, ``>= 0``, ``> 0``; ``(-inf, inf)`` with neither bound."""
+    if low is None and high is None:
+        return "(-inf, inf)"
     if high is None:
         return f"> {fmt(low)}" if low_open else f">= {fmt(low)}"
     if low is None:
@@ -76,7 +78,7 @@ def integer(low: int, high: int, *, unit: str = "") -> Callable[[str], int]:
 
     def parse(text: str) -> int:
         try:
-            value = int(text.strip(), 10)
+            value = int(text.strip())  # base 10: no 0x, 0o or 0b
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a whole number in {where}, got {text!r}") from None
         if not low <= value <= high:
@@ -102,6 +104,8 @@ def output_dir(text: str) -> Path:
     and that folder is writable. Refused: an empty name, a file, a path under a file, an unwritable place."""
     if not text.strip():
         raise argparse.ArgumentTypeError("must name a folder, got ''")
+    if "\0" in text:  # pathlib calls such a path absent instead of refusing it; mkdir would raise ValueError
+        raise argparse.ArgumentTypeError(f"cannot use {text!r} as a folder: it holds a NUL byte")
     path = Path(text)
     try:
         if path.exists() and not path.is_dir():
@@ -109,7 +113,7 @@ def output_dir(text: str) -> Path:
         existing = path
         while not existing.exists():  # the nearest ancestor that exists (the cwd, '.', at worst)
             existing = existing.parent
-    except (ValueError, OSError) as exc:  # a NUL byte, a name too long
+    except OSError as exc:  # a name too long
         raise argparse.ArgumentTypeError(f"cannot use {text!r} as a folder: {exc}") from None
     if not existing.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is under the file {str(existing)!r}, not under a folder")
