@@ -53,7 +53,7 @@ class JCStats:
     taken: Counter[str] = field(default_factory=Counter)
     #: (bus time [ns], from, to, cause) for every state change.
     transitions: list[tuple[int, State, State, str]] = field(default_factory=list)
-    #: control ticks whose reference the joint's angle or rate limit cut (see `JointController._limited`)
+    #: control ticks whose reference the joint's angle or rate limit cut (see `JointController._cut`)
     reference_limited: int = 0
 
 
@@ -94,7 +94,7 @@ class JointController:
         self._stream_every = cfg.stream_period_ns // cfg.period_ns if cfg.stream_period_ns else 0
         self._tracking_fault = cfg.tracking_fault_rad
         self._on_receipt = cfg.activation == "on_receipt"
-        self._q_lo, self._q_hi = cfg.angle_limits_rad  # the reference's limits (`_limited`), looked up once
+        self._q_lo, self._q_hi = cfg.angle_limits_rad  # the reference's limits (`_cut`), looked up once
         self._vmax = cfg.rate_limit_rad_s
 
         self.state = State.BOOT
@@ -116,7 +116,7 @@ class JointController:
         self.stats = JCStats()
         # the last tick's signals, for telemetry and for tests
         self.q = self.v = self.torque = 0.0
-        self.q_ref = self.v_ref = 0.0
+        self.q_ref = self.v_ref = self.a_ref = 0.0
         self._tick_faults = 0
 
     # -- the Component ---------------------------------------------------------------------------------------
@@ -178,69 +178,55 @@ class JointController:
         faults = 0
         if self.state is _BOOT or self.faults & _ENCODER:
             tau = 0.0  # nothing to hold with: no torque
-            self.q_ref, self.v_ref = self.q, 0.0
+            self.q_ref, self.v_ref, self.a_ref = self.q, 0.0, 0.0
         else:
-            # `_limited`, inlined: this runs 2400 times a simulated second
-            q_ref, v_ref, a_ref = self.segment.evaluate(local)
-            vmax = self._vmax
-            if not (self._q_lo <= q_ref <= self._q_hi and -vmax <= v_ref <= vmax):
+            q_ref, v_ref, a_ref, limited = self._reference(local)
+            if limited:
                 self.stats.reference_limited += 1
-                q_ref, v_ref, a_ref = self._cut(q_ref, v_ref)
             tau, saturated = self.pid.update(q_ref, v_ref, a_ref, self.q, self.v)
-            self.q_ref, self.v_ref = q_ref, v_ref
-            if saturated:
-                faults |= _TORQUE_SAT
+            self.q_ref, self.v_ref, self.a_ref = q_ref, v_ref, a_ref
+            faults = _TORQUE_SAT if saturated else 0
             if abs(q_ref - self.q) > self._tracking_fault:
                 faults |= _TRACKING
         self.torque = tau
         self._tick_faults = faults
         self.wire.write_torque(tau)
 
-    def _limited(self, q: float, v: float, a: float) -> tuple[float, float, float]:
-        """The spline's reference within the joint's limits: the angle inside ``angle_limits_rad`` (held at the
-        limit, not moving out), the rate within ±``rate_limit_rad_s``. The setpoint checks keep every setpoint
-        inside them; this keeps what the spline makes of them there too (its constant-rate run-out after a segment,
-        the overshoot of zig-zag setpoints)."""
-        lo, hi = self.config.angle_limits_rad
-        vmax = self.config.rate_limit_rad_s
-        if lo <= q <= hi and -vmax <= v <= vmax:
-            return q, v, a
-        self.stats.reference_limited += 1
-        return self._cut(q, v)
-
     def _cut(self, q: float, v: float) -> tuple[float, float, float]:
-        """A reference outside the joint's limits brought inside them (see `_limited`)."""
-        lo, hi = self.config.angle_limits_rad
-        if q > hi:
-            return hi, min(v, 0.0), 0.0
-        if q < lo:
-            return lo, max(v, 0.0), 0.0
-        vmax = self.config.rate_limit_rad_s
-        return q, (vmax if v > 0 else -vmax), 0.0
+        """A reference outside the joint's limits brought inside them: the angle held at the limit of
+        ``angle_limits_rad`` it passed (its rate kept only if it points back inside), else the rate cut to
+        ±``rate_limit_rad_s``. The setpoint checks keep every setpoint inside the limits; this keeps what the spline
+        makes of them there too (its constant-rate run-out after a segment, the overshoot of zig-zag setpoints)."""
+        if q > self._q_hi:
+            return self._q_hi, min(v, 0.0), 0.0
+        if q < self._q_lo:
+            return self._q_lo, max(v, 0.0), 0.0
+        return q, (self._vmax if v > 0 else -self._vmax), 0.0
 
-    def _reference(self, local: int) -> tuple[float, float, float]:
-        """The reference the PID follows at ``local``: the spline's, within the joint's limits (uncounted).
+    def _reference(self, local: int) -> tuple[float, float, float, bool]:
+        """The reference at ``local``: the spline's, brought inside the joint's limits by `_cut`, and whether it
+        had to be (the PID follows it, and counts the ticks it was cut).
 
         Every new segment (a setpoint, a stop) starts from it and the jump check measures from it, not from the
         raw spline: a spline that ran out past the angle limit (the reference held at the limit meanwhile) would
         otherwise leave a stop, and after a RESET every setpoint near the joint, a jump away."""
         q, v, a = self.segment.evaluate(local)
-        lo, hi = self.config.angle_limits_rad
-        vmax = self.config.rate_limit_rad_s
-        if lo <= q <= hi and -vmax <= v <= vmax:
-            return q, v, a
-        return self._cut(q, v)
+        vmax = self._vmax
+        if self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax:
+            return q, v, a, False
+        q, v, a = self._cut(q, v)
+        return q, v, a, True
 
-    def _activate(self, q_d: float, v_d: float, now: tuple[float, float, float] | None = None) -> None:
-        """Start the spline from the current reference state (``now`` if given) to (q_d, v_d) over one period."""
+    def _activate(self, q_d: float, v_d: float) -> None:
+        """Start the spline from the current reference state to (q_d, v_d) over one planner period."""
         local = self._local_ns
-        q0, v0, _ = now if now is not None else self._reference(local)
+        q0, v0, _, _ = self._reference(local)
         self.segment = HermiteSegment(local, self.config.planner_period_ns, q0, v0, q_d, v_d)
 
     def _stop(self) -> None:
         """Decelerate smoothly from the current reference to rest and hold there."""
         local = self._local_ns
-        q0, v0, _ = self._reference(local)
+        q0, v0, _, _ = self._reference(local)
         self.segment = HermiteSegment.stop(local, q0, v0, self.config.stop_decel_rad_s2, self.config.period_ns)
         self._staged = None
 
@@ -284,8 +270,7 @@ class JointController:
         self._last_cmd_ns = self._local_ns  # every valid command feeds the watchdog
         if mode == _TRACK:
             q_d, v_d = values["AngleSetpoint"], values["RateSetpoint"]
-            now = self._reference(self._local_ns)
-            problem = self._check_setpoint(q_d, v_d, now[0])
+            problem = self._check_setpoint(q_d, v_d, self._reference(self._local_ns)[0])
             if problem is not None:
                 self._reject_setpoint(problem)
                 return
@@ -294,7 +279,7 @@ class JointController:
             if state is State.PRE_OPERATIONAL:
                 self._enter(State.OPERATIONAL, "TRACK")
             if self._on_receipt:
-                self._activate(q_d, v_d, now)
+                self._activate(q_d, v_d)
             else:
                 self._staged = (q_d, v_d)
         elif mode == _HOLD:
@@ -345,12 +330,11 @@ class JointController:
             self.stats.rejected[f"ESTOP {res.reason.value}"] += 1
             return
         self.stats.taken["ESTOP"] += 1
-        if res.values["Active"]:
-            self.estop_active = True
+        self.estop_active = bool(res.values["Active"])
+        if self.estop_active:
             self.faults |= _ESTOP
             self._enter(State.SAFE_HOLD, "e-stop")
         else:
-            self.estop_active = False
             self.faults &= ~_ESTOP
 
     # -- output -----------------------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "busmodel_errors": ("src/dualarm_hil/bus/busmodel_errors.py",
                         ("tests/test_busmodel_errors.py",)),
     "jc": ("firmware_sim/jc.py",
-           ("tests/test_firmware_jc.py", "tests/test_firmware_parts.py")),
+           ("tests/test_firmware_jc.py", "tests/test_firmware_jc_rules.py", "tests/test_firmware_parts.py")),
     "arguments": ("src/dualarm_hil/cli/arguments.py",
                   ("tests/test_cli_arguments.py", "tests/test_cli_bad_input.py")),
 }
