@@ -17,12 +17,15 @@ import pytest
 from interrupts import default_sigint
 
 from dualarm_hil.bus import load_database
+from dualarm_hil.realtime.diagnostics.deadlines import unexplained_watchdog_stops
 from dualarm_hil.realtime.diagnostics.stalls import load_traces, unexplained_missing
 from dualarm_hil.realtime.launcher import RealtimeOptions, run_realtime
 from dualarm_hil.realtime.process import ENV_RUN_ID, fifo_refusal
 from dualarm_hil.realtime.recording import check_recording
+from dualarm_hil.realtime.summary import nodes_of
 from dualarm_hil.system.config import RunConfig
 from dualarm_hil.system.lockstep_run import run_capture
+from firmware_sim import JCConfig
 
 pytestmark = pytest.mark.timing  # on the machine's real clock: stress-checked beside busy loops
 
@@ -42,6 +45,8 @@ def processes_of_run(run_id: str) -> list[int]:
                 continue
     return pids
 
+JOINTS = [f"{k}{i}" for k in "AB" for i in range(1, 7)]
+
 
 def udp_port() -> dict[str, int]:
     return {"port": random.randint(40000, 60000)}  # a bus of our own: parallel runs must not hear each other
@@ -59,7 +64,7 @@ def dual(tmp_path_factory):
 
 @pytest.mark.slow
 def test_realtime_dual_capture_on_udp_multicast_is_within_15_percent_of_lockstep(dual):
-    lockstep, rt, _ = dual
+    lockstep, rt, out = dual
     assert rt["status"] == "completed", rt["error"]
     assert rt["captured"] and lockstep["captured"]
     assert rt["capture_time_s"] == pytest.approx(lockstep["capture_time_s"], rel=0.15)
@@ -69,9 +74,13 @@ def test_realtime_dual_capture_on_udp_multicast_is_within_15_percent_of_lockstep
     assert sched["reason"].startswith("scheduling: ") and "(default" in sched["reason"]
     assert rt["momentum_drift"]["linear"] <= 1e-6
     assert rt["frames"]["rejected"] == 0  # a lossless bus: no frame fails its checks, however late
-    # a JC holds safe when its commands stop for its watchdog's time: allowed only where the run's own deadline
-    # report says the planner was late
-    assert rt["jc_safe_hold"] == 0 or rt["timing"]["planner_deadlines"]["missed"] > 0, rt["timing"]
+    # a JC holds safe when its commands stop for its watchdog's time: allowed only where a planner cycle in that
+    # span missed its deadline or never ran (the run's own per-cycle timing), never for another cause
+    assert set(rt["jc_safe_hold_causes"]) <= {"watchdog"}, rt["jc_safe_hold_causes"]
+    nodes = nodes_of({p.stem: json.loads(p.read_text()) for p in (out / "nodes").glob("*.json")})
+    assert {f"JC_{j}" for j in JOINTS} <= set(nodes) and nodes["PLANNER"]["job_cycles"]
+    watchdog_ns = int(JCConfig().watchdog_periods * RunConfig().cycle_ns)
+    assert unexplained_watchdog_stops(nodes, RunConfig().cycle_ns, watchdog_ns, 1.0) == [], rt["timing"]
 
 
 @pytest.mark.slow

@@ -80,3 +80,28 @@ def loop_targets(jcs: dict[str, Any], deadlines: dict[str, Any]) -> dict[str, bo
     return {"jc_p99": jcs["lateness_p99_us"] <= JC_P99_TARGET_US if has_jcs else None,
             "jc_overruns": jcs["overrun_pct"] <= JC_OVERRUN_TARGET_PCT if has_jcs else None,
             "planner_deadlines": deadlines["missed"] == 0 if has_planner else None}
+
+
+def unexplained_watchdog_stops(nodes: dict[str, dict[str, Any]], cycle_ns: int, watchdog_ns: int,
+                               time_scale: float) -> list[tuple[str, float]]:
+    """Each JC watchdog stop, as (JC, t [s]), that no late planner explains. A JC stops on its watchdog when no
+    valid command reached it for ``watchdog_ns``; on a lossless bus that needs a planner cycle in that span (and
+    the cycle before it, whose commands were the last to arrive) that missed its deadline or never ran. ``nodes``
+    are the run's node reports (the planner's ``jobs`` and ``job_cycles``, each JC's ``transitions``)."""
+    planner = nodes.get("PLANNER") or {}
+    cycles = planner.get("job_cycles", [])
+    if not cycles:
+        raise ValueError("no planner job timing in the node reports: nothing to judge a watchdog stop by")
+    ran = set(cycles)
+    late = {k for k, job in zip(cycles, planner.get("jobs", []), strict=True) if missed_deadline(job, time_scale)}
+    out = []
+    for name, rep in sorted(nodes.items()):
+        if not name.startswith("JC_"):
+            continue
+        for t, _old, new, cause in rep.get("transitions", []):
+            if new != "SAFE_HOLD" or cause != "watchdog":
+                continue
+            span = range(max((t - watchdog_ns) // cycle_ns - 1, 0), t // cycle_ns + 1)
+            if not any(k in late or k not in ran for k in span):
+                out.append((name, t / 1e9))
+    return out
