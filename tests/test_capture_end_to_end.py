@@ -38,8 +38,11 @@ CYCLE_S = 0.25
 @pytest.mark.slow
 def test_capture_times_are_pinned_to_the_planner_cycle(runs):
     # paper: case A captures within its 30 s run (Figs. 7-8), case B faster (Figs. 13-14)
-    assert runs["dual"][0].summary["capture_time_s"] == pytest.approx(22.54, abs=CYCLE_S)
-    assert runs["balance"][0].summary["capture_time_s"] == pytest.approx(15.04, abs=CYCLE_S)
+    dual, balance = runs["dual"][0].summary["capture_time_s"], runs["balance"][0].summary["capture_time_s"]
+    assert dual == pytest.approx(22.54, abs=CYCLE_S)
+    assert balance == pytest.approx(15.04, abs=CYCLE_S)
+    # independent of our own output: the paper's 22.5 s (K was fitted to it) and 15.7 s +- 10 %, B before A
+    assert dual == pytest.approx(22.5, abs=CYCLE_S) and balance == pytest.approx(15.7, rel=0.10) and balance < dual
 
 
 @pytest.mark.slow
@@ -62,6 +65,9 @@ def test_case_dual_disturbs_the_free_floating_base_as_pinned(runs):
     assert att == pytest.approx([-2.493, 0.892, -0.672], abs=0.08)
     assert float(np.linalg.norm(s["base_position_change_m"])) == pytest.approx(0.02705, rel=0.03)
     assert s["rw_torque_nm"] is None  # the wheels are off in case A
+    # independent: yaw and pitch with the paper's signs ([-4.72, 0.49, 1.34] deg), the norm below its 4.93 deg
+    # (docs/reproduction.md: no reconstruction of the frames reaches it)
+    assert att[0] < 0 < att[1] and float(np.linalg.norm(att)) < 4.93
 
 
 @pytest.mark.slow
@@ -70,6 +76,7 @@ def test_case_balance_holds_the_base_attitude_and_its_wheels_stay_in_the_papers_
     # paper: < 0.75 deg; ours 0.060 deg with the wheels limited to 0.8 N m (0.035 deg with 2 N m;
     # docs/reproduction.md)
     assert s["max_base_attitude_deviation_deg"] == pytest.approx(0.0600, rel=0.05)
+    assert s["max_base_attitude_deviation_deg"] < 0.75  # independent: the paper's bound
     lo, hi = s["rw_torque_nm"]
     # the wheels reach their 0.8 N m limit both ways, inside the paper's Fig. 15 band [-0.75, 0.85] N m +-10 %
     # (with the 2 N m limit before 2026-12-17 they went to -1.864 and 2.0 N m)
@@ -94,6 +101,7 @@ def test_case_balance_base_drifts_only_along_the_half_turn_axis_without_the_feed
     dx, dy, dz = s["base_position_change_m"]
     assert abs(dx) < 1e-6 and abs(dz) < 1e-6  # 6e-9 and 1e-8 m at 0987778
     assert dy == pytest.approx(-5.437e-3, rel=0.03)  # regression pin of 0987778 (paper: < 6e-5 m, docs explain)
+    assert abs(dy) > 6e-5  # independent: without the feedback the paper's bound is not held (the feedback's point)
 
 
 @pytest.mark.slow
