@@ -46,6 +46,57 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "arguments": ("src/dualarm_hil/cli/arguments.py",
                   ("tests/test_cli_arguments.py", "tests/test_cli_bad_input.py")),
 }
+#: What mutmut cannot reach: it mutates function bodies only, not module-level constants or dataclass defaults.
+#: Each (text, replacement) is applied alone to a fresh copy of the module, and the module's tests must fail.
+CONSTANTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "supervision": (
+        ("    misses: int = 2\n", "    misses: int = 3\n"),
+        ("heartbeat_timeout_periods: float = 1.5", "heartbeat_timeout_periods: float = 1.4"),
+        ("heartbeat_timeout_periods: float = 1.5", "heartbeat_timeout_periods: float = 2.0"),
+        ("boot_timeout_ns: int = 2_000_000_000", "boot_timeout_ns: int = 20_000_000_000"),
+        ("babble_factor: float = 4.0", "babble_factor: float = 5.0"),
+        ("babble_slack: int = 4", "babble_slack: int = 5"),
+        ("frozen_repeats: int = 2", "frozen_repeats: int = 3"),
+        ("angle_limit_rad: float = 2.0 * math.pi", "angle_limit_rad: float = 4.0 * math.pi"),
+        ("angle_margin_rad: float = 1e-3", "angle_margin_rad: float = 1e-2"),
+        ("rate_limit_rad_s: float = 0.5", "rate_limit_rad_s: float = 0.6"),
+        ('COUNTER_SIGNALS = ("Alive", "Seq")', 'COUNTER_SIGNALS = ("Alive",)'),
+        ('CYCLIC_CLASSES = ("Telemetry", "Measurement")', 'CYCLIC_CLASSES = ("Telemetry",)'),
+    ),
+    "reaction": (
+        ('"babbling": "BUS_FAULT"', '"babbling": "OTHER"'),
+        ('"frozen": "NODE_LOST"', '"frozen": "OTHER"'),
+        ('"hold_arm": "HOLD_ARM"', '"hold_arm": "STOP"'),
+        ("JC_(?P<jc>[AB])[1-6]", "JC_(?P<jc>[AB])[1-7]"),
+    ),
+    "fault_summary": (
+        ("JOINT_ANGLE_LIMIT_RAD = 2.0 * math.pi", "JOINT_ANGLE_LIMIT_RAD = 4.0 * math.pi"),
+        ("REACTION_S = 1.0", "REACTION_S = 2.0"),
+        ("AT_REST_RAD_S = 0.01", "AT_REST_RAD_S = 0.05"),
+        ('NOT_LIVE_KINDS = ("dead", "hang")', 'NOT_LIVE_KINDS = ("dead",)'),
+    ),
+    "busmodel_errors": (
+        ("TEC_ERROR_STEP = 8", "TEC_ERROR_STEP = 7"),
+        ("REC_ERROR_STEP = 1", "REC_ERROR_STEP = 2"),
+        ("ERROR_PASSIVE_LIMIT = 127", "ERROR_PASSIVE_LIMIT = 128"),
+        ("BUS_OFF_LIMIT = 255", "BUS_OFF_LIMIT = 250"),
+        ("REC_AFTER_PASSIVE_RECEPTION = 119", "REC_AFTER_PASSIVE_RECEPTION = 127"),
+        ("RECOVERY_SEQUENCES = 128", "RECOVERY_SEQUENCES = 127"),
+        ("RECOVERY_SEQUENCE_BITS = 11", "RECOVERY_SEQUENCE_BITS = 10"),
+        ("SUSPEND_TRANSMISSION_BITS = 8", "SUSPEND_TRANSMISSION_BITS = 7"),
+    ),
+    "jc": (
+        ("DEFAULT_TORQUE_LIMIT_NM = 80.0", "DEFAULT_TORQUE_LIMIT_NM = 60.0"),
+        ("LATCHED = _WATCHDOG | _ESTOP | _ENCODER", "LATCHED = _WATCHDOG | _ESTOP"),
+        ("Reason.REPEATED_COUNTER, Reason.SKIPPED_COUNTER,", "Reason.REPEATED_COUNTER,"),
+    ),
+    "arguments": (
+        ("MAX_SEED = 2**32 - 1", "MAX_SEED = 2**32"),
+        ("MAX_T_MAX_S = 86_400.0", "MAX_T_MAX_S = 86_401.0"),
+        ("probability = number(0.0, 1.0)", "probability = number(0.0, 1.5)"),
+        ('t_max = number(0.0, MAX_T_MAX_S, low_open=True, unit="s")', 't_max = number(0.0, MAX_T_MAX_S, unit="s")'),
+    ),
+}
 #: What the copy of the work tree needs besides the sources and tests mutmut copies itself.
 ALSO_COPY = ["dbc", "tools", "docs", "README.md", "benchmarks", ".ci", ".github"]
 _ROW = re.compile(r"^\|\s*`?(?P<module>[a-z_]+)`?\s*\|\s*`(?P<mutant>[^`]+)`\s*\|(?P<why>.*)\|\s*$")
@@ -53,7 +104,8 @@ _ROW = re.compile(r"^\|\s*`?(?P<module>[a-z_]+)`?\s*\|\s*`(?P<mutant>[^`]+)`\s*\
 
 @dataclass
 class Result:
-    """One module's run: mutmut's counts, its survivors, and which of them docs/testing.md calls equivalent."""
+    """One module's run: mutmut's counts, its survivors, which of them docs/testing.md calls equivalent, and the
+    verdict on each constant mutant of `CONSTANTS` (text, replacement, killed)."""
 
     module: str
     source: str
@@ -62,11 +114,13 @@ class Result:
     equivalent: list[str]
     stale: list[str]
     seconds: float
+    constants: list[tuple[str, str, bool]]
 
     @property
     def unaccounted(self) -> list[str]:
-        """Survivors (and mutants no test reached) that no equivalence row names."""
-        return [m for m in self.survivors if m not in self.equivalent]
+        """Survivors (and mutants no test reached) that no equivalence row names, and surviving constants."""
+        return [m for m in self.survivors if m not in self.equivalent] + [
+            f"constant {old.strip()!r} -> {new.strip()!r}" for old, new, killed in self.constants if not killed]
 
     @property
     def score(self) -> float:
@@ -138,7 +192,29 @@ def run_module(module: str, scratch: Path, max_children: int | None) -> Result:
                  if line.strip() and not line.strip().endswith(": killed")]
     known = equivalents(module)
     return Result(module, source, counts, survivors, [m for m in survivors if m in known],
-                  [m for m in known if m not in survivors], seconds)
+                  [m for m in known if m not in survivors], seconds, run_constants(module, copy))
+
+
+def run_constants(module: str, copy: Path) -> list[tuple[str, str, bool]]:
+    """Apply each constant mutant of ``module`` alone to the copy's source and run the module's tests on it."""
+    source_rel, tests = MODULES[module]
+    source = copy / source_rel
+    original = source.read_text(encoding="utf-8")
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=f"{copy / 'src'}{os.pathsep}{copy}")
+    verdicts = []
+    try:
+        for old, new in CONSTANTS.get(module, ()):
+            if original.count(old) != 1:
+                raise SystemExit(f"mutants: {source_rel} holds {old!r} {original.count(old)} times, not once")
+            source.write_text(original.replace(old, new), encoding="utf-8")
+            proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                                  cwd=copy, env=env, capture_output=True, text=True)
+            verdicts.append((old, new, proc.returncode != 0))
+            print(f"mutants: {module}: {old.strip()!r} -> {new.strip()!r}: "
+                  f"{'killed' if proc.returncode else 'SURVIVED'}", file=sys.stderr, flush=True)
+    finally:
+        source.write_text(original, encoding="utf-8")
+    return verdicts
 
 
 def show(module: str, scratch: Path, mutant: str) -> str:
@@ -184,12 +260,13 @@ def main(argv: list[str] | None = None) -> int:
         r = run_module(name, args.scratch, args.max_children)
         results.append(r)
         c = r.counts
+        killed_constants = sum(k for _o, _n, k in r.constants)
         print(f"{name}: {c.get('killed', 0)} killed of {c.get('total', 0)} mutants, {len(r.equivalent)} equivalent "
-              f"(docs/testing.md), {len(r.unaccounted)} unaccounted; score {r.score:.1%} in {r.seconds:.0f} s "
-              f"at {rev} on {date}")
+              f"(docs/testing.md), score {r.score:.1%}; constants {killed_constants} killed of {len(r.constants)}; "
+              f"{len(r.unaccounted)} unaccounted; {r.seconds:.0f} s at {rev} on {date}")
         for m in r.unaccounted:
             print(f"  unaccounted: {m}")
-            if args.diffs:
+            if args.diffs and not m.startswith("constant "):
                 print("    " + show(name, args.scratch, m).replace("\n", "\n    "))
         for m in r.stale:
             print(f"  stale equivalence row (no such survivor now): {m}")
