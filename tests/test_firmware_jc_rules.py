@@ -401,3 +401,15 @@ def test_a_corrupt_command_is_counted_while_booting_and_right_after_a_reset() ->
     b.tick(b.bad_cmd())  # the first frame after the RESET
     assert dict(b.jc.stats.rejected) == {"bad_crc": 2} and b.jc.state is State.PRE_OPERATIONAL
     assert faults_of(b.telemetry()) == Fault.E2E
+
+
+def test_a_repeated_or_skipped_command_counter_is_an_e2e_failure() -> None:
+    b = Board().tracking()
+    b.telemetry()
+    frame = b.cmd(0.5)
+    b.tick(frame)
+    b.tick(frame)  # the same counter again
+    assert dict(b.jc.stats.rejected) == {"repeated_counter": 1} and faults_of(b.telemetry()) == Fault.E2E
+    b.cmd(0.5)  # lost on the way: the next frame skips a counter value
+    b.tick(b.cmd(0.5))
+    assert b.jc.stats.rejected["skipped_counter"] == 1 and faults_of(b.telemetry()) == Fault.E2E

@@ -48,6 +48,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 #: What mutmut cannot reach: it mutates function bodies only, not module-level constants or dataclass defaults.
 #: Each (text, replacement) is applied alone to a fresh copy of the module, and the module's tests must fail.
+#: Left out as equivalent: jc's LATCHED without _ENCODER (a RESET is refused while the encoder fault is set, so
+#: the clear that LATCHED serves never meets that bit).
 CONSTANTS: dict[str, tuple[tuple[str, str], ...]] = {
     "supervision": (
         ("    misses: int = 2\n", "    misses: int = 3\n"),
@@ -87,7 +89,6 @@ CONSTANTS: dict[str, tuple[tuple[str, str], ...]] = {
     ),
     "jc": (
         ("DEFAULT_TORQUE_LIMIT_NM = 80.0", "DEFAULT_TORQUE_LIMIT_NM = 60.0"),
-        ("LATCHED = _WATCHDOG | _ESTOP | _ENCODER", "LATCHED = _WATCHDOG | _ESTOP"),
         ("Reason.REPEATED_COUNTER, Reason.SKIPPED_COUNTER,", "Reason.REPEATED_COUNTER,"),
     ),
     "arguments": (
