@@ -191,15 +191,15 @@ def test_csv_rows_are_on_disk_before_the_sweep_ends(tmp_path):
 
 
 STAND_IN = """# Runs that never end, for the sweep's Ctrl-C test: each says it started, then sleeps.
-import os, time
+import dataclasses, os, time
 from pathlib import Path
 
 from dualarm_hil.sweep.rows import run_point
 
 
 def endless_run(point):
-    if point.config is None:  # an invalid point: its row at once, as the real run gives it
-        return run_point(point)
+    if point.value == 2.0:  # its row soon: a real run of 0.1 s
+        return run_point(dataclasses.replace(point, config=dataclasses.replace(point.config, t_max_s=0.1)))
     Path(os.environ["SWEEP_STAND_IN_DIR"], f"started-{os.getpid()}").write_text(str(point.index))
     time.sleep(3600)
 """
@@ -224,14 +224,14 @@ def alive(pid: int) -> bool:
 
 @pytest.mark.timing
 def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_path):
-    """cycle_hz 3 is invalid (its row is written at once); the runs at 4 and 5 Hz never end (a stand-in run that
-    sleeps for an hour) and are cut short. Load-proof: the test waits for both workers to say they started, and
-    a sweep that waited for its runs instead of ending them could not end within the 240 s given."""
+    """The run at cycle_hz 2 ends at once (its row is written); the runs at 4 and 5 Hz never end (a stand-in run
+    that sleeps for an hour) and are cut short. Load-proof: the test waits for both workers to say they started,
+    and a sweep that waited for its runs instead of ending them could not end within the 240 s given."""
     (tmp_path / "stand_in.py").write_text(STAND_IN)
     started = tmp_path / "started"
     started.mkdir()
     out = tmp_path / "sweep"
-    argv = ["sweep", "--param", "cycle_hz", "--values", "3,4,5", "--workers", "2", "--no-plots", "--out", str(out)]
+    argv = ["sweep", "--param", "cycle_hz", "--values", "2,4,5", "--workers", "2", "--no-plots", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, "-c", SWEEP_WITH_ENDLESS_RUNS, str(tmp_path), *argv],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "SWEEP_STAND_IN_DIR": str(started)}, preexec_fn=default_sigint)
@@ -256,7 +256,7 @@ def test_ctrl_c_ends_the_sweep_and_its_workers_and_keeps_the_finished_rows(tmp_p
     assert proc.returncode == 130, stdout
     assert "interrupted after 1/3 runs" in stdout
     kept = read_csv(out / "sweep.csv")
-    assert [r["value"] for r in kept] == ["3"] and kept[0]["status"] == "invalid"
+    assert [r["value"] for r in kept] == ["2"] and kept[0]["status"] == "completed"
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["interrupted"] is True and meta["completed"] == 1
     assert survivors == []  # ended with the sweep: none outlives it

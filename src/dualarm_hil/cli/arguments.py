@@ -89,7 +89,8 @@ def integer(low: int, high: int, *, unit: str = "") -> Callable[[str], int]:
     return parse
 
 
-#: The longest run, in simulated seconds (``--t-max`` of run and sweep): a day.
+#: The longest run, in simulated seconds (``--t-max`` of run and sweep): a day, RunConfig's own bound (written
+#: out here so that the parsers import no numpy; tests/test_cli_arguments.py pins the two equal).
 MAX_T_MAX_S = 86_400.0
 #: ``--t-max``.
 t_max = number(0.0, MAX_T_MAX_S, low_open=True, unit="s")

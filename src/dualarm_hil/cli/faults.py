@@ -65,7 +65,8 @@ def spec_from_args(args: argparse.Namespace):
     """The CampaignSpec the options describe; a bad name or value is a one-line user error."""
     from dualarm_hil.bus import load_database
     from dualarm_hil.cli import UserError
-    from dualarm_hil.sweep.campaign import CampaignSpec
+    from dualarm_hil.cli.sweep import refuse_invalid
+    from dualarm_hil.sweep.campaign import CampaignSpec, campaign_points
     from dualarm_hil.sweep.grid import GridError, parse_assignments
     from dualarm_hil.system.fault_spec import KINDS
 
@@ -83,8 +84,10 @@ def spec_from_args(args: argparse.Namespace):
     if args.scheduler and args.workers is not None:
         raise UserError("--workers is for the local pool; a Dask cluster has its own workers (drop one of them)")
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
-    return CampaignSpec(cases, nodes, kinds, _onsets(args.onsets), tuple(range(args.seeds)), fixed, args.workers,
+    spec = CampaignSpec(cases, nodes, kinds, _onsets(args.onsets), tuple(range(args.seeds)), fixed, args.workers,
                         args.scheduler, not args.no_plots)
+    refuse_invalid(campaign_points(spec), "the campaign")
+    return spec
 
 
 def command_line(args: argparse.Namespace) -> list[str]:

@@ -20,21 +20,11 @@ from dualarm_hil.cli.summary_table import EXIT_STATUS_HELP, exit_status, print_s
 HELP = "run a capture (case dual: Sect. 4.2, case balance: Sect. 4.3) and write a run folder"
 
 
-#: The ranges of the options (docs/sweep.md); RunConfig checks what depends on several of them (compute_ms
-#: shorter than the cycle, a whole-millisecond cycle, a whole-nanosecond bit time).
-MAX_LATENCY_MS = 60_000.0
-MAX_US = 1e6
-MAX_GAIN = 1_000.0
-MAX_CYCLE_HZ = 1_000.0
-MAX_SPEED_M_S = 10.0
-MAX_OMEGA_DEG_S = 360.0
+#: The ranges of the options are RunConfig's (`dualarm_hil.system.config`: MAX_GAIN, MAX_LATENCY_MS, ...), so that
+#: --set and a sweep's values meet the same bounds; RunConfig also checks what depends on several of them
+#: (compute_ms shorter than the cycle, a whole-millisecond cycle, a whole-nanosecond bit time). --pace is the
+#: command line's own.
 MAX_PACE = 1e6
-
-gain = number(0.0, MAX_GAIN, low_open=True, unit="1/s")
-#: Upper bounds of --startup-ramp [s] and --wheel-torque-limit [N·m]
-MAX_RAMP_S, MAX_WHEEL_TORQUE_NM, MAX_BASE_FEEDBACK = 60.0, 100.0, 100.0
-latency_ms = number(0.0, MAX_LATENCY_MS, unit="ms")
-microseconds = number(0.0, MAX_US, unit="µs")
 
 
 def _triple(limit: float, unit: str) -> Callable[[str], tuple[float, float, float]]:
@@ -75,9 +65,11 @@ def _bitrate(text: str) -> int:
 
 def _jitter(text: str) -> tuple[str | None, float]:
     """``US`` (every node) or ``NODE=US`` (one node), US in [0, 1e6] µs."""
+    from dualarm_hil.system.config import MAX_US
+
     node, _, us = text.rpartition("=")
     try:
-        value = microseconds(us)
+        value = number(0.0, MAX_US, unit="µs")(us)
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"expected US or NODE=US, US a number of microseconds in "
                                          f"[0, {fmt(MAX_US)}], got {text!r}") from None
@@ -89,7 +81,24 @@ def _jitter(text: str) -> tuple[str | None, float]:
 def add_parser(p: argparse.ArgumentParser) -> None:
     """Declare the options of `run`."""
     from dualarm_hil.robot.params import FRAMES
-    from dualarm_hil.system.config import COUNTER_TOLERANCE_RANGE, MAX_DRIFT_PPM, RunConfig
+    from dualarm_hil.system.config import (
+        COUNTER_TOLERANCE_RANGE,
+        MAX_BASE_FEEDBACK,
+        MAX_CYCLE_HZ,
+        MAX_DRIFT_PPM,
+        MAX_GAIN,
+        MAX_LATENCY_MS,
+        MAX_OMEGA_DEG_S,
+        MAX_RAMP_S,
+        MAX_SPEED_M_S,
+        MAX_US,
+        MAX_WHEEL_TORQUE_NM,
+        RunConfig,
+    )
+
+    gain = number(0.0, MAX_GAIN, low_open=True, unit="1/s")
+    latency_ms = number(0.0, MAX_LATENCY_MS, unit="ms")
+    microseconds = number(0.0, MAX_US, unit="µs")
 
     d = RunConfig()
     p.epilog = EXIT_STATUS_HELP

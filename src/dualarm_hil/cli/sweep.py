@@ -50,7 +50,7 @@ def spec_from_args(args: argparse.Namespace):
     from dualarm_hil.cli import UserError
     from dualarm_hil.cli.arguments import MAX_SEED
     from dualarm_hil.sweep.engine import SweepSpec
-    from dualarm_hil.sweep.grid import GridError, field_kind, parse_assignments, parse_values
+    from dualarm_hil.sweep.grid import GridError, build_grid, field_kind, parse_assignments, parse_values
 
     try:
         param = args.param.replace("-", "_")
@@ -70,7 +70,25 @@ def spec_from_args(args: argparse.Namespace):
         raise UserError("--workers is for the local pool; a Dask cluster has its own workers (drop one of them)")
     cases = ("dual", "balance") if args.case == "both" else (args.case,)
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
+    try:
+        points = build_grid(list(cases), param, values, list(seeds), fixed)
+    except GridError as exc:
+        raise UserError(str(exc)) from None
+    refuse_invalid(points, f"--param {param} --values {args.values}")
     return SweepSpec(cases, param, tuple(values), seeds, fixed, args.workers, args.scheduler, not args.no_plots)
+
+
+def refuse_invalid(points: list, what: str) -> None:
+    """One line naming the first run RunConfig refuses, before any run starts: a sweep or a campaign checks its
+    values as `run` does, instead of recording invalid rows and ending 0."""
+    from dualarm_hil.cli import UserError
+
+    bad = [p for p in points if p.error]
+    if bad:
+        first = bad[0]
+        why = first.error.removeprefix("invalid config: ")
+        raise UserError(f"{what}: {len(bad)} of {len(points)} runs invalid, nothing was run; the first "
+                        f"({first.case}, {first.param}={first.value!r}): {why}")
 
 
 def command_line(args: argparse.Namespace) -> list[str]:

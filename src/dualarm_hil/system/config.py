@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -29,6 +30,23 @@ MIN_BITRATE, MAX_BITRATE = 125_000, 1_000_000
 MAX_DRIFT_PPM = 1e5
 #: Alive-counter tolerance range of the E2E receivers (dualarm_hil.bus.e2e.E2EReceiver: 1..14).
 COUNTER_TOLERANCE_RANGE = (1, 14)
+#: The largest value of each numeric setting. RunConfig refuses more, so that ``run --set``, a sweep's values, a
+#: campaign's ``--set`` and the Python API meet the same bounds as the command line's options, which take these.
+MAX_T_MAX_S = 86_400.0  # a day of simulated time
+MAX_GAIN = 1_000.0  # [1/s] K_p, K_o; also the largest JC watchdog in planner periods
+MAX_LATENCY_MS = 60_000.0
+MAX_US = 1e6
+MAX_CYCLE_HZ = 1_000.0
+MAX_SPEED_M_S, MAX_OMEGA_DEG_S = 10.0, 360.0  # the target's velocity, per component
+MAX_RAMP_S, MAX_WHEEL_TORQUE_NM, MAX_BASE_FEEDBACK = 60.0, 100.0, 100.0
+MAX_RECORD_HZ = 1_000.0  # the plant's 1 ms step: a faster recording has nothing new to record
+UPPER_BOUNDS = {"t_max_s": MAX_T_MAX_S, "k_position": MAX_GAIN, "k_orientation": MAX_GAIN,
+                "jc_watchdog_periods": MAX_GAIN, "cycle_hz": MAX_CYCLE_HZ, "record_hz": MAX_RECORD_HZ,
+                "compute_ms": MAX_LATENCY_MS, "camera_latency_ms": MAX_LATENCY_MS, "gnc_latency_ms": MAX_LATENCY_MS,
+                "channel_latency_us": MAX_US, "startup_ramp_s": MAX_RAMP_S,
+                "wheel_torque_limit_nm": MAX_WHEEL_TORQUE_NM, "base_feedback_gain": MAX_BASE_FEEDBACK}
+#: The JCs' control tick [ns] (firmware_sim.config.JCConfig.period_ns): a telemetry stream is a whole number of them
+JC_TICK_NS = 5_000_000
 
 #: Eq. (86) is missing from the paper: our target drift, held in `dualarm_hil.robot.params` (the one source).
 DEFAULT_TARGET_VELOCITY = TARGET_LINEAR_VELOCITY
@@ -137,10 +155,26 @@ class RunConfig:
                      "base_feedback_gain"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 problems.append(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
-        for name in ("target_velocity", "target_angular_velocity_deg"):
+        for name, limit in (("target_velocity", MAX_SPEED_M_S), ("target_angular_velocity_deg", MAX_OMEGA_DEG_S)):
             v = getattr(self, name)
-            if len(v) != 3 or not all(np.isfinite(x) for x in v):
-                problems.append(f"{name} must be three finite numbers, got {v!r}")
+            if len(v) != 3 or not all(np.isfinite(x) and abs(x) <= limit for x in v):
+                problems.append(f"{name} must be three finite numbers within ±{limit:g}, got {v!r}")
+        for name, limit in UPPER_BOUNDS.items():
+            value = getattr(self, name)
+            if np.isfinite(value) and value > limit:
+                problems.append(f"{name} must be at most {limit:g}, got {value!r}")
+        if self.telemetry_stream_hz > 0 and np.isfinite(self.telemetry_stream_hz) and (
+                round(1e9 / self.telemetry_stream_hz) % JC_TICK_NS):
+            problems.append(f"telemetry_stream_hz must give a whole number of 5 ms JC ticks (200, 100, 50, 40, 25, "
+                            f"20 Hz, ...), got {self.telemetry_stream_hz!r}")
+        if np.isfinite(self.drive_watchdog_ms) and self.drive_watchdog_ms >= 0 and (
+                round(self.drive_watchdog_ms * 1e6) % 1_000_000):
+            problems.append(f"drive_watchdog_ms must be a whole number of the plant's 1 ms steps, got "
+                            f"{self.drive_watchdog_ms!r}")
+        t_max_ns = self.t_max_s * 1e9 if np.isfinite(self.t_max_s) else math.inf
+        for f in self.faults:
+            if f.onset_ns >= t_max_ns:
+                problems.append(f"fault {f} starts at or after the run's end (t_max {self.t_max_s:g} s)")
         if self.cycle_hz > 0 and self.compute_ms >= 1000.0 / self.cycle_hz:
             problems.append(f"compute_ms ({self.compute_ms}) must be shorter than the cycle "
                             f"({1000.0 / self.cycle_hz:.1f} ms at {self.cycle_hz} Hz)")
