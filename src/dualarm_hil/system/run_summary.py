@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dualarm_hil.robot.params import mission_arms
+from dualarm_hil.system.atomic import deferred_interrupts, replace_atomically, write_text_atomically
 from dualarm_hil.system.bus_errors import unmodelled_bus_errors
 from dualarm_hil.system.capture_analysis import capture_analysis
 from dualarm_hil.system.fault_summary import fault_sections
@@ -194,38 +195,49 @@ def summary_json(summary: RunSummary | dict[str, Any]) -> str:
 def write_run_folder(out: Path, summary: RunSummary | dict[str, Any], table: Array, *,
                      plots: bool = True, render: bool = False,
                      render_progress: Callable[[int, int], None] | None = None) -> list[Path]:
-    """trajectories.csv, the PNG plots, summary.json and with ``render`` the pictures (initial.png, final.png,
+    """trajectories.csv, summary.json, the PNG plots and with ``render`` the pictures (initial.png, final.png,
     capture.gif; columns and files in docs/run-output.md), written next to what the run left there already
     (bus.log, and a real-time run's bus.blf, nodes/ and logs/).
 
-    summary.json is written atomically, so a reader never finds half of it; a plot or picture that fails is
-    named in the summary's ``notes`` rather than losing the rest. The pictures are rendered from the files
+    trajectories.csv and summary.json come first, each written atomically with SIGINT and SIGTERM held until
+    both are whole (`dualarm_hil.system.atomic`), so that a run interrupted while its folder is written still
+    leaves them; the signal then ends the run as it would have. A plot or picture that fails (or is interrupted)
+    is named in the summary's ``notes`` rather than losing the rest. The pictures are rendered from the files
     just written (`dualarm_hil.render`, which reads them as `dualarm-hil render` does), ``render_progress(done,
     total)`` after each picture, and where they are missing or failed summary.json is written again with the
     note."""
-    files = []
     traj = out / "trajectories.csv"
-    np.savetxt(traj, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.9g")
-    files.append(traj)
-    if plots and len(table) > 1:
-        try:
-            from dualarm_hil.system.plots import write_plots
+    with deferred_interrupts():
+        replace_atomically(traj, lambda tmp: np.savetxt(tmp, table, delimiter=",", header=",".join(COLUMNS),
+                                                        comments="", fmt="%.9g"))
+        path = _write_summary(out, summary)
+    files = [traj, path]
+    notes = []
+    try:
+        if plots and len(table) > 1:
+            try:
+                from dualarm_hil.system.plots import write_plots
 
-            files += write_plots(table, out, summary["case"], summary["capture_time_by_arm_s"])
-        except Exception as exc:  # plots are a convenience: the summary says why they are missing
-            summary.setdefault("notes", []).append(f"plots failed: {type(exc).__name__}: {exc}")
-    path = _write_summary(out, summary)
-    files.append(path)
-    if render and len(table) > 0:
-        try:
-            pictures, note = _render(out, render_progress)
-            files += pictures
-        except Exception as exc:  # pictures are a convenience: the summary says why they are missing
-            note = f"pictures failed: {type(exc).__name__}: {exc}"
-        if note is not None:
-            print(f"dualarm-hil: {note}", file=sys.stderr)
-            summary.setdefault("notes", []).append(note)
-            _write_summary(out, summary)
+                files += write_plots(table, out, summary["case"], summary["capture_time_by_arm_s"])
+            except Exception as exc:  # plots are a convenience: the summary says why they are missing
+                notes.append(f"plots failed: {type(exc).__name__}: {exc}")
+        if render and len(table) > 0:
+            try:
+                pictures, note = _render(out, render_progress)
+                files += pictures
+            except Exception as exc:  # pictures are a convenience: the summary says why they are missing
+                note = f"pictures failed: {type(exc).__name__}: {exc}"
+            if note is not None:
+                print(f"dualarm-hil: {note}", file=sys.stderr)
+                notes.append(note)
+    except KeyboardInterrupt:
+        notes.append("interrupted while the plots and pictures were written: some are missing")
+        raise
+    finally:
+        if notes:
+            summary.setdefault("notes", []).extend(notes)
+            with deferred_interrupts():
+                _write_summary(out, summary)
     files += [p for p in (out / "bus.log", out / "bus.blf") if p.exists()]
     return files
 
@@ -242,8 +254,4 @@ def _render(out: Path, progress: Callable[[int, int], None] | None) -> tuple[lis
 
 def _write_summary(out: Path, summary: RunSummary | dict[str, Any]) -> Path:
     """summary.json, atomically."""
-    path = out / "summary.json"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(summary_json(summary) + "\n")
-    tmp.replace(path)
-    return path
+    return write_text_atomically(out / "summary.json", summary_json(summary) + "\n")
