@@ -76,6 +76,7 @@ NUMERIC = [
     (["run"], "--k-position", [*BAD_FLOATS, "0", "1e300"]),
     (["run"], "--k-orientation", [*BAD_FLOATS, "0"]),
     (["run"], "--loss", [*BAD_FLOATS, "-0.1", "1.5"]),
+    (["run"], "--heartbeat-misses", ["", "abc", "1.5", "0", "41"]),
     (["run"], "--channel-latency-us", [*BAD_FLOATS, "-1", "1e300"]),
     (["run"], "--jitter-us", [*BAD_FLOATS, "-1", "1e300", "CAM_A=nan", "CAM_A=inf", "=5"]),
     (["run"], "--jc-drift-ppm", [*BAD_FLOATS, "1e5", "-1e300"]),

@@ -684,9 +684,10 @@ def check_planner(fuzz: PlannerFuzzer) -> None:
 def expected_detections(fuzz: PlannerFuzzer, until_ns: int) -> set[tuple[str, str, int]]:
     """(node, kind, release) for the first release at which each rule of docs/faults.md holds on the frames the
     fuzzer handed over, read from the frames alone (not from the Supervisor's counters): a watched frame whose
-    latest timestamp lies before the start of two windows in a row (or none by 2 s), a heartbeat older than 1.5 s
-    (or none by 2 s), a counter repeated twice, a frame count over 4 × the node's frames + 4, a JC's reported
-    angle at 2π less 1 mrad or rate over 0.5 rad/s; the planner when every node turns lost at once."""
+    latest timestamp lies before the start of two windows in a row (or none by 2 s), a heartbeat older than
+    2.5 s (two missed, or none by then), a counter repeated twice, a frame count over 4 × the node's frames + 4,
+    a JC's reported angle at 2π less 1 mrad or rate over 0.5 rad/s; the planner when every node turns lost at
+    once."""
     cycle, compute = fuzz.config.cycle_ns, fuzz.config.compute_ns
     listener, sender = Codec(node="PLANNER"), {}
     for spec in PLANNER_INPUTS:
@@ -739,7 +740,7 @@ def expected_detections(fuzz: PlannerFuzzer, until_ns: int) -> set[tuple[str, st
         for node in nodes:
             if seen[node] > budget[node]:
                 flags.add((node, "babbling"))
-            if (node not in beat and release >= 2 * S) or (node in beat and release - beat[node] > 1.5 * S):
+            if (node not in beat and release >= 2.5 * S) or (node in beat and release - beat[node] > 2.5 * S):
                 flags.add((node, "lost"))
         new = {f for f in flags if f not in found}
         if {n for n, k in new if k == "lost"} == nodes and ("PLANNER", "lost") not in found:

@@ -89,3 +89,17 @@ def test_a_fault_must_start_before_the_run_ends() -> None:
 def test_a_setting_run_config_refuses_is_one_line_and_exit_2_before_any_work(argv: list[str], words: str) -> None:
     code, err = call(argv)
     assert code == 2 and len(err.splitlines()) == 1 and words in err, err
+
+
+@pytest.mark.parametrize(("misses", "periods"), [(1, 1.5), (2, 2.5), (5, 5.5)])
+def test_the_heartbeat_misses_allowed_set_the_supervisors_timeout(misses: int, periods: float) -> None:
+    from dualarm_hil.system.assembly import supervision_config
+
+    assert supervision_config(RunConfig(heartbeat_misses=misses)).heartbeat_timeout_periods == periods
+    assert RunConfig().heartbeat_misses == 2
+
+
+@pytest.mark.parametrize("bad", [0, 41, 2.0, True])
+def test_heartbeat_misses_is_a_whole_number_from_1_to_40(bad: object) -> None:
+    with pytest.raises(ValueError, match="heartbeat_misses must be an integer in 1..40"):
+        RunConfig(heartbeat_misses=bad)  # type: ignore[arg-type]

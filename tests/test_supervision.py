@@ -154,8 +154,26 @@ def test_an_overdue_heartbeat_makes_its_node_lost_even_with_its_frames_coming() 
     finally:
         HEARTBEATS["HB_EEC_A"] = hb
     assert [(d.node, d.kind) for d in found] == [("EEC_A", "lost")]
-    # the last heartbeat came at 1.001 s (cycle 4): overdue at the first release more than 1.5 s later, 2.54 s
-    assert found[0].t_ns == 10 * CYCLE + RELEASE and "heartbeat overdue" in found[0].detail
+    # the last heartbeat came at 1.001 s (cycle 4): overdue at the first release more than 2.5 s later, 3.54 s
+    assert found[0].t_ns == 14 * CYCLE + RELEASE and "heartbeat overdue" in found[0].detail
+
+
+def test_one_lost_heartbeat_is_no_fault_and_two_in_a_row_are() -> None:
+    bus = Bus()
+    for k in range(8):
+        bus.cycle(k)
+    hb = HEARTBEATS.pop("HB_GNC")
+    try:
+        assert [d for k in range(8, 12) for d in bus.cycle(k)] == []  # the heartbeat of 2.001 s is lost
+    finally:
+        HEARTBEATS["HB_GNC"] = hb
+    assert [d for k in range(12, 24) for d in bus.cycle(k)] == []  # it comes again at 3.001 s: 2.0 s, no fault
+    hb = HEARTBEATS.pop("HB_GNC")
+    try:  # the heartbeats of 6.001 and 7.001 s lost: overdue at the first release after 7.501 s
+        found = [d for k in range(24, 32) for d in bus.cycle(k)]
+    finally:
+        HEARTBEATS["HB_GNC"] = hb
+    assert [(d.node, d.kind, d.t_ns) for d in found] == [("GNC", "lost", 30 * CYCLE + RELEASE)]
 
 
 def test_a_node_never_heard_from_is_lost_at_the_boot_timeout_and_not_before() -> None:
@@ -252,21 +270,25 @@ def test_a_detection_as_plain_data_keeps_node_kind_seconds_and_evidence() -> Non
     assert d.as_dict() == {"node": "JC_A1", "kind": "lost", "t_s": 1.25, "detail": "why"}
 
 
-def test_a_heartbeat_is_overdue_one_nanosecond_past_one_and_a_half_periods_and_not_at_them() -> None:
+def test_a_heartbeat_is_overdue_one_nanosecond_past_two_and_a_half_periods_and_not_at_them() -> None:
     sup = Supervisor(DB, CYCLE, QUIET)
     sup.decoded("HB_EEC_A", {}, 1_000_000_000)
-    assert sup.check(2_500_000_000) == []  # exactly 1.5 periods since: not yet
-    found = sup.check(2_500_000_001)
+    assert sup.check(3_500_000_000) == []  # exactly 2.5 periods since (two heartbeats missed): not yet
+    found = sup.check(3_500_000_001)
     assert [(d.node, d.kind, d.detail) for d in found if d.node == "EEC_A"] == [
-        ("EEC_A", "lost", "heartbeat overdue (1.50 s since the last, limit 1.5 s)")]
+        ("EEC_A", "lost", "heartbeat overdue (2.50 s since the last, limit 2.5 s)")]
 
 
-def test_a_heartbeat_timeout_follows_the_period_the_dbc_gives() -> None:
+def test_a_heartbeat_timeout_follows_the_period_the_dbc_gives_and_the_misses_allowed() -> None:
     sup = Supervisor(variant_db(HB_EEC_A=500), CYCLE, QUIET)
     sup.decoded("HB_EEC_A", {}, 1_000_000_000)
-    assert sup.check(1_750_000_000) == []  # 1.5 × 500 ms
-    assert [d.detail for d in sup.check(1_750_000_001) if d.node == "EEC_A"] == [
-        "heartbeat overdue (0.75 s since the last, limit 0.75 s)"]
+    assert sup.check(2_250_000_000) == []  # 2.5 × 500 ms
+    assert [d.detail for d in sup.check(2_250_000_001) if d.node == "EEC_A"] == [
+        "heartbeat overdue (1.25 s since the last, limit 1.25 s)"]
+    one = Supervisor(DB, CYCLE, SupervisionConfig(misses=10_000, boot_timeout_ns=10**15,
+                                                  heartbeat_timeout_periods=1.5))
+    one.decoded("HB_EEC_A", {}, 1_000_000_000)
+    assert one.check(2_500_000_000) == [] and [d.node for d in one.check(2_500_000_001)] == ["EEC_A"]
 
 
 def test_a_node_never_heard_is_lost_exactly_at_the_boot_timeout() -> None:
@@ -281,8 +303,8 @@ def test_a_heartbeat_never_heard_is_lost_at_its_own_timeout_when_that_is_later_t
     sup = Supervisor(DB, CYCLE, SupervisionConfig(misses=10_000, boot_timeout_ns=1_000_000_000))
     for name in CYCLIC:  # every cyclic frame on time: only the missing heartbeats count
         sup.decoded(name, AT_REST, 1)
-    assert [d for d in sup.check(1_499_999_999) if "heartbeat" in d.detail] == []
-    assert {d.detail for d in sup.check(1_500_000_000) if d.node != "PLANNER"} == {"no heartbeat by 1.5 s"}
+    assert [d for d in sup.check(2_499_999_999) if "heartbeat" in d.detail] == []
+    assert {d.detail for d in sup.check(2_500_000_000) if d.node != "PLANNER"} == {"no heartbeat by 2.5 s"}
 
 
 def test_a_node_never_heard_does_not_stop_the_watch_on_the_others() -> None:

@@ -53,8 +53,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 CONSTANTS: dict[str, tuple[tuple[str, str], ...]] = {
     "supervision": (
         ("    misses: int = 2\n", "    misses: int = 3\n"),
-        ("heartbeat_timeout_periods: float = 1.5", "heartbeat_timeout_periods: float = 1.4"),
-        ("heartbeat_timeout_periods: float = 1.5", "heartbeat_timeout_periods: float = 2.0"),
+        ("heartbeat_timeout_periods: float = 2.5", "heartbeat_timeout_periods: float = 2.4"),
+        ("heartbeat_timeout_periods: float = 2.5", "heartbeat_timeout_periods: float = 1.5"),
         ("boot_timeout_ns: int = 2_000_000_000", "boot_timeout_ns: int = 20_000_000_000"),
         ("babble_factor: float = 4.0", "babble_factor: float = 5.0"),
         ("babble_slack: int = 4", "babble_slack: int = 5"),

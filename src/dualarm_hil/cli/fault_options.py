@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from dualarm_hil.cli.arguments import number
+from dualarm_hil.cli.arguments import integer, number
 from dualarm_hil.system.fault_spec import KIND_HELP, FaultSpec, parse_fault
 
 #: The most windows in a row supervision may let a frame miss (beyond that a loss goes unnoticed for seconds).
@@ -52,6 +52,10 @@ def add_fault_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--supervision-misses", type=_misses, default=d.supervision_misses, metavar="N",
                    help="planner cycles in a row a node's frame may be missing before the node is lost "
                         "(raise it to study frame loss without stopping) [%(default)s]")
+    g.add_argument("--heartbeat-misses", type=integer(1, MAX_SUPERVISION_MISSES, unit="heartbeats"),
+                   default=d.heartbeat_misses, metavar="N",
+                   help="heartbeats in a row a node may miss before it is lost (its timeout: N + 0.5 periods) "
+                        "[%(default)s]")
     g.add_argument("--no-supervision", dest="supervise", action="store_false",
                    help="the planner watches no node (no detection, no reaction: the emulator before #13)")
     g.add_argument("--drive-watchdog-ms", type=number(0.0, MAX_DRIVE_WATCHDOG_MS, unit="ms"),
@@ -63,5 +67,6 @@ def add_fault_arguments(p: argparse.ArgumentParser) -> None:
 def fault_options(args: argparse.Namespace) -> dict[str, Any]:
     """The RunConfig fields of the fault options."""
     return {"faults": tuple(args.fault or ()), "fault_reaction": args.fault_reaction,
-            "supervision_misses": args.supervision_misses, "supervise": args.supervise,
+            "supervision_misses": args.supervision_misses, "heartbeat_misses": args.heartbeat_misses,
+            "supervise": args.supervise,
             "drive_watchdog_ms": args.drive_watchdog_ms}

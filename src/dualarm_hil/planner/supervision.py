@@ -2,10 +2,11 @@
 
 Every frame a node sends once per planner cycle (the DBC's ``Telemetry`` and ``Measurement`` classes: JC_TLM_*,
 CAM_*, GNC_*, RW_TLM_*, GRIPPER_STATUS_*) is watched over the windows between two planning releases, and every
-heartbeat against 1.5 of its DBC period. At each release `Supervisor.check` says which nodes became:
+heartbeat against 2.5 of its DBC periods. At each release `Supervisor.check` says which nodes became:
 
 * ``lost``: a watched frame missed ``misses`` windows in a row (2: detected at most 2 cycles after the first
-  missing frame), a heartbeat overdue, or nothing at all heard from the node by the boot timeout. A silent,
+  missing frame), a heartbeat overdue (2.5 periods: two heartbeats missed), or nothing at all heard from the
+  node by the boot timeout. A silent,
   dead, hung or bus-off node looks like this on the wire;
 * ``frozen``: frames keep coming but their ``Alive`` (or ``Seq``) counter stopped (a stuck sender repeating its
   last frame);
@@ -44,8 +45,9 @@ class SupervisionConfig:
     enabled: bool = True
     #: consecutive planning windows a watched frame may miss before its node is lost
     misses: int = 2
-    #: a heartbeat is overdue after this many of its DBC periods (CANopen's consumer time > producer time)
-    heartbeat_timeout_periods: float = 1.5
+    #: a heartbeat is overdue after this many of its DBC periods (CANopen's consumer time > producer time): two
+    #: missed heartbeats and half a period, so that one lost on a lossy bus is no node failure
+    heartbeat_timeout_periods: float = 2.5
     #: a node never heard from by then is lost [ns]
     boot_timeout_ns: int = 2_000_000_000
     #: a node babbles when one window holds more than ``babble_factor`` × its expected frames + ``babble_slack``

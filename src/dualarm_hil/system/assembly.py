@@ -106,6 +106,7 @@ def supervision_config(cfg: RunConfig) -> SupervisionConfig:
     timeout that waits out the slowest sensor's latency (a camera 3 s late sends its first frame at 3 s)."""
     latency_ns = int(round(max(cfg.camera_latency_ms, cfg.gnc_latency_ms) * MS))
     return SupervisionConfig(enabled=cfg.supervise, misses=cfg.supervision_misses,
+                             heartbeat_timeout_periods=cfg.heartbeat_misses + 0.5,
                              stream_frames_per_cycle=cfg.telemetry_stream_hz / cfg.cycle_hz,
                              boot_timeout_ns=SupervisionConfig().boot_timeout_ns + latency_ns)
 

@@ -125,6 +125,9 @@ class RunConfig:
     #: Planner cycles in a row a watched frame may miss before its node counts as lost (2: a loss is detected
     #: within 2 cycles; frame loss studies raise it, or set ``fault_reaction="report"``).
     supervision_misses: int = 2
+    #: Heartbeats in a row a node may miss before it counts as lost (its timeout is that many periods and half
+    #: one more, CANopen's consumer time): 2, so that one heartbeat lost on a lossy bus is no node failure.
+    heartbeat_misses: int = 2
     #: Each joint and wheel drive switches its output off when its controller wrote no torque for this long
     #: [ms] (`PlantSettings.drive_watchdog_ms`; 0 = none): what makes a hung controller's joint coast rather than
     #: keep its last torque. 250 ms: above this VM's longest hold of a healthy process (~130 ms), so a
@@ -211,6 +214,8 @@ class RunConfig:
         object.__setattr__(self, "faults", tuple(specs))
         if type(self.supervision_misses) is not int or not 1 <= self.supervision_misses <= 40:
             problems.append(f"supervision_misses must be an integer in 1..40, got {self.supervision_misses!r}")
+        if type(self.heartbeat_misses) is not int or not 1 <= self.heartbeat_misses <= 40:
+            problems.append(f"heartbeat_misses must be an integer in 1..40, got {self.heartbeat_misses!r}")
         if self.fault_reaction not in ("stop", "degrade", "report"):
             problems.append(f"fault_reaction must be one of stop, degrade, report; got {self.fault_reaction!r}")
         return problems
