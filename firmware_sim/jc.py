@@ -96,6 +96,9 @@ class JointController:
         self._on_receipt = cfg.activation == "on_receipt"
         self._q_lo, self._q_hi = cfg.angle_limits_rad  # the reference's limits (`_cut`), looked up once
         self._vmax = cfg.rate_limit_rad_s
+        #: the farthest the reference may move in one tick: the rate limit for a tick, and 1e-9 of it more for the
+        #: spline's own rounding when it runs at exactly the limit
+        self._max_step = cfg.rate_limit_rad_s * cfg.period_ns * 1e-9 * (1.0 + 1e-9)
 
         self.state = State.BOOT
         self.faults = 0  # latched Fault bits (an int)
@@ -152,7 +155,7 @@ class JointController:
                 self.stats.filtered += 1
         state = self.state
         if state is State.BOOT and local >= cfg.boot_ns:
-            self.segment = HermiteSegment.hold(local, self.q)
+            self._hold_here(local)
             self.pid.reset()
             self._enter(State.PRE_OPERATIONAL, "boot complete")
         elif state is State.OPERATIONAL:
@@ -204,17 +207,24 @@ class JointController:
         return q, (self._vmax if v > 0 else -self._vmax), 0.0
 
     def _reference(self, local: int) -> tuple[float, float, float, bool]:
-        """The reference at ``local``: the spline's, brought inside the joint's limits by `_cut`, and whether it
-        had to be (the PID follows it, and counts the ticks it was cut).
+        """The reference at ``local``: the spline's, moved no farther from the last tick's reference than the rate
+        limit allows (the reference's motion obeys the limit, not only the rate it reports: zig-zag setpoints
+        inside every limit make the spline swing at 1.6 rad/s), brought inside the joint's limits by `_cut`, and
+        whether it had to be (the PID follows it, and counts the ticks it was cut).
 
         Every new segment (a setpoint, a stop) starts from it and the jump check measures from it, not from the
         raw spline: a spline that ran out past the angle limit (the reference held at the limit meanwhile) would
         otherwise leave a stop, and after a RESET every setpoint near the joint, a jump away."""
         q, v, a = self.segment.evaluate(local)
-        vmax = self._vmax
-        if self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax:
+        vmax, prev, step = self._vmax, self.q_ref, self._max_step
+        if self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax and prev - step <= q <= prev + step:
             return q, v, a, False
-        q, v, a = self._cut(q, v)
+        if q > prev + step:
+            q, v, a = prev + step, vmax, 0.0
+        elif q < prev - step:
+            q, v, a = prev - step, -vmax, 0.0
+        if not (self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax):
+            q, v, a = self._cut(q, v)
         return q, v, a, True
 
     def _activate(self, q_d: float, v_d: float) -> None:
@@ -238,9 +248,15 @@ class JointController:
         self.stats.transitions.append((self._t_ns, old, new, cause))
         if new is State.SAFE_HOLD:
             if old is State.BOOT:
-                self.segment = HermiteSegment.hold(self._local_ns, self.q)
+                self._hold_here(self._local_ns)
             else:
                 self._stop()
+
+    def _hold_here(self, local: int) -> None:
+        """Hold the joint where the encoder has it: the first reference of a board leaving BOOT, from which the
+        rate limit of `_reference` then counts."""
+        self.segment = HermiteSegment.hold(local, self.q)
+        self.q_ref = self.q
 
     # -- input ------------------------------------------------------------------------------------------------
     def _on_command(self, res: Decoded | Rejected) -> None:

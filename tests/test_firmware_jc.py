@@ -380,16 +380,17 @@ def test_two_controllers_share_no_state_and_are_deterministic():
 
 def test_the_reference_never_leaves_the_angle_limit_when_the_planner_falls_silent_at_it():
     """A ramp at +0.5 rad/s up to 2π, then no more commands: the spline's constant-rate run-out would carry the
-    reference past 2π (to 6.786 rad before the limit was applied) until the watchdog stops it; it is held at 2π."""
+    reference past 2π until the watchdog stops it; it is held at 2π."""
     top = 2.0 * math.pi
     b = Bench(q0=top - 0.9)
     refs = []
-    for _ in range(int(3.5 * 1e9 / TICK)):  # commands for 1.5 s, then planner silence (the watchdog trips)
+    for _ in range(int(3.5 * 1e9 / TICK)):  # commands for 1.6 s, then planner silence (the watchdog trips)
         rx = []
         if b.t % CYCLE == 0:
             rx.append(b.sync())
-        if b.t % CYCLE == 40 * MS and b.t < 1.5e9:
-            q_d = top - 0.9 + 0.5 * (b.t / 1e9 + 0.46)  # one sample time ahead, as the planner commands
+        if b.t % CYCLE == 40 * MS and b.t < 1.6e9:
+            # a ramp at the rate limit, begun from rest within it (its first setpoint a quarter-period's way off)
+            q_d = top - 0.9 + 0.0625 + 0.5 * (b.t / 1e9 - 0.04)
             rx.append(b.cmd(min(q_d, top), 0.5 if q_d < top else 0.0))
         b.step(rx)
         refs.append(b.jc.q_ref)
@@ -406,12 +407,12 @@ def test_a_jc_stopped_at_its_angle_limit_takes_setpoints_back_from_it_after_a_re
     building the frame fuzz test, issue 13 item 9)."""
     top = 2.0 * math.pi
     b = Bench(q0=top - 0.9)
-    for _ in range(int(3.5 * 1e9 / TICK)):  # as in the test above: commands for 1.5 s, then silence
+    for _ in range(int(3.5 * 1e9 / TICK)):  # as in the test above: commands for 1.6 s, then silence
         rx = []
         if b.t % CYCLE == 0:
             rx.append(b.sync())
-        if b.t % CYCLE == 40 * MS and b.t < 1.5e9:
-            q_d = top - 0.9 + 0.5 * (b.t / 1e9 + 0.46)
+        if b.t % CYCLE == 40 * MS and b.t < 1.6e9:
+            q_d = top - 0.9 + 0.0625 + 0.5 * (b.t / 1e9 - 0.04)  # as in the test above
             rx.append(b.cmd(min(q_d, top), 0.5 if q_d < top else 0.0))
         b.step(rx)
     assert b.jc.state is State.SAFE_HOLD and b.jc.q_ref == top

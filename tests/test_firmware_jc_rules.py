@@ -8,6 +8,7 @@ import math
 
 import can
 import cantools
+import numpy as np
 import pytest
 
 from dualarm_hil.bus import Codec, Decoded, E2ESender
@@ -335,21 +336,29 @@ def test_a_reference_run_out_past_the_angle_limit_is_held_there_with_no_outward_
     assert b.jc.stats.reference_limited > 0
 
 
-def test_a_reference_swinging_faster_than_the_rate_limit_is_cut_to_it_with_its_own_sign() -> None:
+def test_a_reference_swinging_faster_than_the_rate_limit_moves_at_the_limit_and_no_faster() -> None:
+    """Zig-zag setpoints inside every limit: the spline swings at up to 1.6 rad/s; the reference the PID follows
+    moves at most 0.5 rad/s × 5 ms a tick, and reports that rate with the sign it moves in."""
     b = Board(q=0.3).booted()
+    step = 0.5 * TICK * 1e-9
+    bound = step * (1 + 1e-9) + 1e-15  # the JC's own 1e-9 for the spline's rounding, and this subtraction's
     cut: list[tuple[float, float]] = []
+    swings = []
     for k in range(24):
         b.tick(b.sync(), b.cmd(0.3 + (0.12 if k % 2 else -0.12), v=0.5 if k % 2 else -0.5))
         for _ in range(49):
-            before = b.jc.stats.reference_limited
-            raw = b.jc.segment.evaluate(b.t)[1]
+            before, q_before = b.jc.stats.reference_limited, b.jc.q_ref
+            swings.append(abs(b.jc.segment.evaluate(b.t)[0] - q_before) / (TICK * 1e-9))
             b.tick()
+            moved = b.jc.q_ref - q_before
+            assert abs(moved) <= bound and abs(b.jc.v_ref) <= 0.5
             if b.jc.stats.reference_limited != before:
                 assert b.jc.stats.reference_limited == before + 1  # one count a tick
-                cut.append((raw, b.jc.v_ref))
                 assert b.jc.a_ref == 0.0
-    assert cut and all(v == math.copysign(0.5, raw) for raw, v in cut)
-    assert {v for _raw, v in cut} == {0.5, -0.5} and any(0.5 < abs(raw) <= 1.0 for raw, _v in cut)
+                cut.append((moved, b.jc.v_ref))
+    assert max(swings) > 1.0  # the spline itself did swing past the limit (else this proves nothing)
+    assert cut and all(v == math.copysign(0.5, moved) for moved, v in cut if abs(moved) > step / 2)
+    assert {v for _m, v in cut} == {0.5, -0.5}
 
 
 # -- settings that reach the board -----------------------------------------------------------------------------------
@@ -413,3 +422,41 @@ def test_a_repeated_or_skipped_command_counter_is_an_e2e_failure() -> None:
     b.cmd(0.5)  # lost on the way: the next frame skips a counter value
     b.tick(b.cmd(0.5))
     assert b.jc.stats.rejected["skipped_counter"] == 1 and faults_of(b.telemetry()) == Fault.E2E
+
+
+def test_the_reference_obeys_the_rate_limit_at_every_tick_under_100_000_fuzzed_setpoints() -> None:
+    """Issue 23: 100 000 seeded setpoints, each one the JC takes (inside the jump, angle and rate limits, measured
+    from the reference it holds): zig-zags at the jump limit and the rate limit, random steps, runs into the angle
+    limits. A planner at 40 Hz (25 ms, 5 ticks a setpoint) keeps it short; the limits scale with the period. At
+    every tick the reference moves at most the rate limit's 2.5 mrad and reports a rate within it."""
+    period = 25 * MS
+    cfg = JCConfig(planner_period_ns=period, angle_limits_rad=(-1.0, 1.0))
+    b = Board(cfg, q=0.0, wire=Wire(0.0, torque_limit_nm=1e6)).booted()
+    # 0.025 rad, less the two ticks' motion the reference may make before the check (from the last tick's value)
+    jump = cfg.rate_limit_rad_s * period * 1e-9 * cfg.jump_margin - 2 * 0.5 * TICK * 1e-9
+    bound = 0.5 * TICK * 1e-9 * (1 + 1e-9) + 1e-15
+    rng = np.random.default_rng(20_261_222)
+    worst, taken, center = 0.0, 0, 0.0
+    for k in range(100_000):
+        ref = b.jc.q_ref
+        if k % 100 == 0:
+            center = ref
+        if (k // 100) % 2 == 0:  # a zig-zag about the block's centre, ±0.9 of the jump, at ±the rate limit:
+            sign = 1.0 if k % 2 else -1.0  # the spline swings at ~0.8 rad/s between them
+            dq, v = center - ref + sign * 0.45 * jump, sign * 0.5
+        elif k % 3 == 0:  # toward the nearer angle limit, as fast as allowed
+            sign = 1.0 if ref >= 0 else -1.0
+            dq, v = sign * jump, sign * 0.5
+        else:  # anything allowed
+            dq, v = rng.uniform(-jump, jump), rng.uniform(-0.5, 0.5)
+        q_d = round(min(max(ref + dq, -1.0), 1.0), 6)  # on the setpoint's 1e-6 grid, inside the angle limits
+        before = b.jc.stats.accepted
+        for i in range(period // TICK):
+            q_prev = b.jc.q_ref
+            b.tick(b.cmd(q_d, float(v))) if i == 0 else b.tick()
+            moved = abs(b.jc.q_ref - q_prev)
+            worst = max(worst, moved)
+            assert moved <= bound and abs(b.jc.v_ref) <= 0.5, (k, q_prev, b.jc.q_ref, b.jc.v_ref)
+        taken += b.jc.stats.accepted - before
+    assert b.jc.state is State.OPERATIONAL and taken > 99_000  # the setpoints were taken, not refused
+    assert worst == pytest.approx(0.5 * TICK * 1e-9, rel=1e-6) and b.jc.stats.reference_limited > 10_000

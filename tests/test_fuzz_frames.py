@@ -158,6 +158,8 @@ class JCFuzzer:
         self.tally = Tally()
         self.states: Counter[State] = Counter()
         self.violations: list[str] = []
+        #: the fastest the reference moved between two ticks [rad/s]
+        self.fastest = 0.0
         self.outputs: list[can.Message] = []
         self.t_ns = 0
         self._categories: tuple[tuple[str, float, Callable[[float], can.Message]], ...] = (
@@ -394,12 +396,17 @@ class JCFuzzer:
             rx.append(make(ts))
             self.tally.categories[name] += 1
         self.tally.sent += len(rx)
-        self.outputs += self.jc.step(t, rx)
         jc = self.jc
+        q_before, booting = jc.q_ref, jc.state is State.BOOT
+        self.outputs += jc.step(t, rx)
         self.states[jc.state] += 1
         if not (self.lo <= jc.q_ref <= self.hi and -self.vmax <= jc.v_ref <= self.vmax
                 and -jc.torque_limit_nm <= jc.torque <= jc.torque_limit_nm):  # false for NaN too
             self.violations.append(f"t={ts:.3f} s: q_ref={jc.q_ref!r} v_ref={jc.v_ref!r} torque={jc.torque!r}")
+        # the reference's motion too, not only the rate it reports (from BOOT it starts where the encoder is)
+        if not booting and not abs(jc.q_ref - q_before) <= self.vmax * JC_TICK * 1e-9 * (1 + 1e-9) + 1e-15:
+            self.violations.append(f"t={ts:.3f} s: q_ref moved {jc.q_ref - q_before!r} rad in one tick")
+        self.fastest = max(self.fastest, abs(jc.q_ref - q_before) / (JC_TICK * 1e-9) if not booting else 0.0)
         self.rig.advance(JC_TICK * 1e-9)
         self.t_ns = t + JC_TICK
 
@@ -461,11 +468,13 @@ def test_every_frame_built_to_fail_a_check_is_rejected_for_that_reason(jc_fuzz: 
 
 
 def test_a_fuzzed_jc_keeps_its_reference_and_torque_finite_and_within_its_limits(jc_fuzz: JCFuzzer) -> None:
-    """At every tick: |torque| ≤ the torque limit, the reference inside the angle limits and |v_ref| ≤ the rate
-    limit (the checks fail for NaN too). The fuzz is not vacuous: the JC spent ticks in every working state, took
-    setpoints, had its reference cut at a limit, and its telemetry always encoded and decodes."""
+    """At every tick: |torque| ≤ the torque limit, the reference inside the angle limits, |v_ref| ≤ the rate limit
+    and the reference moved no more than the rate limit allows in a tick (the checks fail for NaN too). The fuzz is
+    not vacuous: the JC spent ticks in every working state, took setpoints, had its reference cut at a limit and
+    moved at the rate limit, and its telemetry always encoded and decodes."""
     jc = jc_fuzz.jc
     assert jc_fuzz.violations == []
+    assert jc_fuzz.fastest == pytest.approx(jc_fuzz.vmax, rel=1e-6)
     assert jc.stats.accepted > 0.05 * jc_fuzz.tally.sent
     assert jc.stats.reference_limited > 0
     for state in (State.PRE_OPERATIONAL, State.OPERATIONAL, State.SAFE_HOLD):
