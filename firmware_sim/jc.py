@@ -217,15 +217,15 @@ class JointController:
         otherwise leave a stop, and after a RESET every setpoint near the joint, a jump away."""
         q, v, a = self.segment.evaluate(local)
         vmax, prev, step = self._vmax, self.q_ref, self._max_step
-        if self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax and prev - step <= q <= prev + step:
-            return q, v, a, False
+        limited = False
         if q > prev + step:
-            q, v, a = prev + step, vmax, 0.0
+            q, v, a, limited = prev + step, vmax, 0.0, True
         elif q < prev - step:
-            q, v, a = prev - step, -vmax, 0.0
+            q, v, a, limited = prev - step, -vmax, 0.0, True
         if not (self._q_lo <= q <= self._q_hi and -vmax <= v <= vmax):
             q, v, a = self._cut(q, v)
-        return q, v, a, True
+            limited = True
+        return q, v, a, limited
 
     def _activate(self, q_d: float, v_d: float) -> None:
         """Start the spline from the current reference state to (q_d, v_d) over one planner period."""

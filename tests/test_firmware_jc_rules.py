@@ -460,3 +460,18 @@ def test_the_reference_obeys_the_rate_limit_at_every_tick_under_100_000_fuzzed_s
         taken += b.jc.stats.accepted - before
     assert b.jc.state is State.OPERATIONAL and taken > 99_000  # the setpoints were taken, not refused
     assert worst == pytest.approx(0.5 * TICK * 1e-9, rel=1e-6) and b.jc.stats.reference_limited > 10_000
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_reference_far_off_is_approached_one_tick_at_the_rate_limit_and_counted(sign: float) -> None:
+    from firmware_sim.spline import HermiteSegment
+
+    b = Board().booted()  # held at 0.5
+    step = b.jc._max_step  # noqa: SLF001 - the limit under test
+    b.jc.segment = HermiteSegment.hold(b.t, 0.5 + sign * 0.1)  # a reference 0.1 rad away, as a jump would put it
+    b.tick()
+    assert (b.jc.q_ref, b.jc.v_ref, b.jc.a_ref, b.jc.stats.reference_limited) == (0.5 + sign * step, sign * 0.5,
+                                                                                  0.0, 1)
+    b.jc.segment = HermiteSegment.hold(b.t, b.jc.q_ref + sign * step)  # exactly one tick's limit away: not cut
+    b.tick()
+    assert (b.jc.v_ref, b.jc.stats.reference_limited) == (0.0, 1)

@@ -304,7 +304,8 @@ def test_a_heartbeat_never_heard_is_lost_at_its_own_timeout_when_that_is_later_t
     for name in CYCLIC:  # every cyclic frame on time: only the missing heartbeats count
         sup.decoded(name, AT_REST, 1)
     assert [d for d in sup.check(2_499_999_999) if "heartbeat" in d.detail] == []
-    assert {d.detail for d in sup.check(2_500_000_000) if d.node != "PLANNER"} == {"no heartbeat by 2.5 s"}
+    assert {(d.kind, d.detail) for d in sup.check(2_500_000_000) if d.node != "PLANNER"} == {
+        ("lost", "no heartbeat by 2.5 s")}
 
 
 def test_a_node_never_heard_does_not_stop_the_watch_on_the_others() -> None:
