@@ -47,22 +47,20 @@ def test_each_component_of_the_targets_motion_is_bounded(name: str, limit: float
         RunConfig(**{name: (0.0, math.nextafter(-limit, -math.inf), 0.0)})
 
 
-@pytest.mark.parametrize(("hz", "ok"), [(200.0, True), (40.0, True), (20.0, True), (3.0, False), (150.0, False)])
-def test_a_telemetry_stream_is_a_whole_number_of_jc_ticks(hz: float, ok: bool) -> None:
+@pytest.mark.parametrize(("name", "value", "ok"), [
+    ("telemetry_stream_hz", 200.0, True), ("telemetry_stream_hz", 40.0, True), ("telemetry_stream_hz", 20.0, True),
+    ("telemetry_stream_hz", 3.0, False), ("telemetry_stream_hz", 150.0, False),
+    ("drive_watchdog_ms", 0.0, True), ("drive_watchdog_ms", 1.0, True), ("drive_watchdog_ms", 250.0, True),
+    ("drive_watchdog_ms", 0.5, False), ("drive_watchdog_ms", 250.25, False)])
+def test_a_telemetry_stream_is_whole_jc_ticks_and_a_drive_watchdog_whole_plant_steps(name: str, value: float,
+                                                                                     ok: bool) -> None:
+    words = {"telemetry_stream_hz": "telemetry_stream_hz must give a whole number of 5 ms JC ticks",
+             "drive_watchdog_ms": "drive_watchdog_ms must be a whole number of the plant's 1 ms steps"}
     if ok:
-        assert RunConfig(telemetry_stream_hz=hz).telemetry_stream_hz == hz
+        assert getattr(RunConfig(**{name: value}), name) == value
     else:
-        with pytest.raises(ValueError, match="telemetry_stream_hz must give a whole number of 5 ms JC ticks"):
-            RunConfig(telemetry_stream_hz=hz)
-
-
-@pytest.mark.parametrize(("ms", "ok"), [(0.0, True), (1.0, True), (250.0, True), (0.5, False), (250.25, False)])
-def test_the_drive_watchdog_is_a_whole_number_of_plant_steps(ms: float, ok: bool) -> None:
-    if ok:
-        assert RunConfig(drive_watchdog_ms=ms).drive_watchdog_ms == ms
-    else:
-        with pytest.raises(ValueError, match="drive_watchdog_ms must be a whole number of the plant's 1 ms steps"):
-            RunConfig(drive_watchdog_ms=ms)
+        with pytest.raises(ValueError, match=re.escape(words[name])):
+            RunConfig(**{name: value})
 
 
 def test_a_fault_must_start_before_the_run_ends() -> None:
