@@ -99,10 +99,10 @@ def aggregate(rows: Sequence[dict[str, Any]], order: Sequence[tuple[str, Any]]) 
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` atomically enough for a sweep's config file (write, then rename)."""
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    tmp.replace(path)
+    """Write ``data`` atomically (`dualarm_hil.system.atomic`: write beside it, then rename)."""
+    from dualarm_hil.system.atomic import write_text_atomically
+
+    write_text_atomically(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def _f(v: float | None, fmt: str) -> str:
