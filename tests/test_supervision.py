@@ -37,8 +37,9 @@ class Bus:
 
     def cycle(self, k: int, *, skip: tuple[str, ...] = (), counter: dict[str, int] | None = None,
               extra: dict[str, int] | None = None, angle: dict[str, float] | None = None,
-              rate: dict[str, float] | None = None) -> list:
-        """Cycle k: every node's frames (heartbeats each second), then the release's check."""
+              rate: dict[str, float] | None = None, lost_heartbeats: tuple[str, ...] = ()) -> list:
+        """Cycle k: every node's frames (heartbeats each second, less ``lost_heartbeats``), then the release's
+        check."""
         t0 = k * CYCLE
         for name in CYCLIC:
             if name in skip or CYCLIC[name].senders[0] in skip:
@@ -54,7 +55,7 @@ class Bus:
             self.send(name, t0 + 2 * MS, **{s: v for s, v in values.items() if s in signals})
         if k % 4 == 0:
             for name in HEARTBEATS:
-                if HEARTBEATS[name].senders[0] not in skip:
+                if HEARTBEATS[name].senders[0] not in skip and name not in lost_heartbeats:
                     self.send(name, t0 + 1 * MS)
         for name, n in (extra or {}).items():  # more frames, counting on (a babbler, not a frozen sender)
             signals = {s.name for s in DB.get_message_by_name(name).signals}
@@ -148,11 +149,7 @@ def test_an_overdue_heartbeat_makes_its_node_lost_even_with_its_frames_coming() 
     for k in range(8):
         bus.cycle(k)
     # from now on EEC_A's heartbeats stop, its status frames go on
-    hb = HEARTBEATS.pop("HB_EEC_A")
-    try:
-        found = [d for k in range(8, 16) for d in bus.cycle(k)]
-    finally:
-        HEARTBEATS["HB_EEC_A"] = hb
+    found = [d for k in range(8, 16) for d in bus.cycle(k, lost_heartbeats=("HB_EEC_A",))]
     assert [(d.node, d.kind) for d in found] == [("EEC_A", "lost")]
     # the last heartbeat came at 1.001 s (cycle 4): overdue at the first release more than 2.5 s later, 3.54 s
     assert found[0].t_ns == 14 * CYCLE + RELEASE and "heartbeat overdue" in found[0].detail
@@ -162,17 +159,11 @@ def test_one_lost_heartbeat_is_no_fault_and_two_in_a_row_are() -> None:
     bus = Bus()
     for k in range(8):
         bus.cycle(k)
-    hb = HEARTBEATS.pop("HB_GNC")
-    try:
-        assert [d for k in range(8, 12) for d in bus.cycle(k)] == []  # the heartbeat of 2.001 s is lost
-    finally:
-        HEARTBEATS["HB_GNC"] = hb
+    lost = ("HB_GNC",)
+    assert [d for k in range(8, 12) for d in bus.cycle(k, lost_heartbeats=lost)] == []  # that of 2.001 s lost
     assert [d for k in range(12, 24) for d in bus.cycle(k)] == []  # it comes again at 3.001 s: 2.0 s, no fault
-    hb = HEARTBEATS.pop("HB_GNC")
-    try:  # the heartbeats of 6.001 and 7.001 s lost: overdue at the first release after 7.501 s
-        found = [d for k in range(24, 32) for d in bus.cycle(k)]
-    finally:
-        HEARTBEATS["HB_GNC"] = hb
+    # the heartbeats of 6.001 and 7.001 s lost: overdue at the first release after 7.501 s
+    found = [d for k in range(24, 32) for d in bus.cycle(k, lost_heartbeats=lost)]
     assert [(d.node, d.kind, d.t_ns) for d in found] == [("GNC", "lost", 30 * CYCLE + RELEASE)]
 
 
